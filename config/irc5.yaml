@@ -1,0 +1,40 @@
+# The IRC5 link (docs/protocol.md): connection, folder, polling, timeouts and limits.
+# This file is the PC side's one place for the limits; rapid/IbvsServer.mod holds the
+# controller's copy and tests/test_rapid.py proves the two agree.
+# Credentials are never written here: set IRC5_FTP_USER and IRC5_FTP_PASSWORD in the
+# environment (or user/password under connection in a private copy of this file).
+connection:
+  host: 192.168.125.1       # the IRC5 service port's default address
+  port: 21
+  user_env: IRC5_FTP_USER
+  password_env: IRC5_FTP_PASSWORD
+  passive: true
+  timeout_s: 5.0            # every FTP operation (connect, login, transfer)
+  reconnect_attempts: 3
+  system: null              # null: discover /hd0a/<SYSTEM>/HOME after login
+folder: ibvs                # HOME:/ibvs on the controller; a plain name, no slashes
+polling:
+  pc_poll_s: 0.002          # how often the PC re-reads state.txt while waiting
+  controller_poll_s: 0.004  # RAPID's WaitTime between looks at cmd.txt / stop.txt
+  heartbeat_s: 0.5          # the controller rewrites state.txt this often while idle
+timeouts:
+  ack_timeout_s: 5.0        # per attempt: command written -> its acknowledgement
+  resends: 2                # attempts after the first, same seq (never re-executed)
+  stale_after_s: 2.0        # state.txt unchanged this long: StalePose
+  incomplete_timeout_s: 1.0 # a file without its END line this long is malformed
+motion:
+  speed_mm_s: 100.0         # TCP speed sent with every move (v_tcp of MoveL)
+  orient_speed_deg_s: 500.0 # v_ori of the controller's speeddata
+limits:
+  # Flange (tool0) position in the base frame (wobj0), mm.
+  workspace_mm:
+    x_min: 150.0
+    x_max: 750.0
+    y_min: -500.0
+    y_max: 500.0
+    z_min: 100.0
+    z_max: 1000.0
+  max_step_mm: 50.0         # translation from the current pose
+  max_step_deg: 15.0        # rotation from the current orientation
+  max_speed_mm_s: 250.0
+  quat_tolerance: 0.001     # | |q| - 1 | above this: not a rotation
