@@ -115,12 +115,16 @@ def new_run_dir(root: str | os.PathLike, name: str) -> Path:
 class RunWriter:
     """Writes one run folder. Every write reaches the disk before the call returns."""
 
-    def __init__(self, path: Path, start: dict, config_text: str, reference_bgr: np.ndarray | None = None):
+    def __init__(self, path: Path, start: dict, config_text: str, reference_bgr: np.ndarray | None = None,
+                 extra_files: dict[str, str] | None = None):
+        """``extra_files``: further texts to keep with the run (e.g. the vision parameters it used)."""
         self.path = Path(path)
         (self.path / FRAMES).mkdir(parents=True, exist_ok=True)
         self.uid = start.get("uid") or uuid.uuid4().hex
         doc = {"format": FORMAT, "uid": self.uid, "time_unix_s": time.time(), "versions": versions(), **start}
         _atomic_write(self.path / CONFIG, config_text.encode())
+        for name, text in (extra_files or {}).items():
+            _atomic_write(self.path / name, text.encode())
         if reference_bgr is not None:
             _fsync_write(self.path / REFERENCE, encode_png(reference_bgr))
             doc["reference_image"] = REFERENCE

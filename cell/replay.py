@@ -1,0 +1,151 @@
+"""`cell replay RUN_DIR`: the vision pipeline and the controller again, on a run's recordings.
+
+No robot: the frames come from the run folder (``vision.sources.FolderSource``
+semantics, in order) and the poses from its events. For every iteration the
+corners are detected again and the twist (eq. 11) computed again from the
+recorded pose; both are compared with what the run recorded. This is how a change
+to the pipeline or the controller is checked against real recordings: no
+differences beyond the tolerances -> exit 0, differences -> exit 1 (2: not a run
+folder). Works on an interrupted run (no stop document) too.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from .camera import Camera
+from .planning import Plan
+from .runlog import Run, RunFolderError, read_run
+from .servo import make_controller, plan_for, servo_settings_from_dict, servo_step
+
+CORNER_TOL_PX = 0.01
+TWIST_TOL = 1e-6  # m and rad per time unit (per iteration in the per-iteration reading)
+
+
+@dataclass(frozen=True)
+class Difference:
+    k: int  # iteration (-1: the reference)
+    what: str  # "reference", "detection", "corners", "twist"
+    recorded: object
+    replayed: object
+    size: float  # largest absolute difference (px or twist units); inf when one side is missing
+
+    def line(self) -> str:
+        size = "missing on one side" if not np.isfinite(self.size) else f"{self.size:.3g}"
+        where = "reference" if self.k < 0 else f"iteration {self.k}"
+        return f"{where}: {self.what} differ ({size}); recorded {self.recorded}, replayed {self.replayed}"
+
+
+@dataclass(frozen=True)
+class ReplayResult:
+    iterations: int
+    differences: tuple[Difference, ...]
+    max_corner_diff_px: float
+    max_twist_diff: float
+    interrupted: bool
+
+
+def _detector(run: Run, vision_params: Path | None):
+    from vision.pipeline import Detector, load_params
+
+    ref_path = run.reference_path()
+    if ref_path is None or not ref_path.is_file():
+        raise RunFolderError(f"{run.path}: no reference image recorded; cannot rebuild the detector")
+    params_file = vision_params
+    if params_file is None and (run.path / "vision.yaml").is_file():
+        params_file = run.path / "vision.yaml"
+    reference = cv2.imread(str(ref_path), cv2.IMREAD_COLOR)
+    return Detector.from_reference(reference, load_params(params_file))
+
+
+def _corner_diff(rec, new) -> float:
+    if rec is None and new is None:
+        return 0.0
+    if rec is None or new is None:
+        return float("inf")
+    return float(np.max(np.abs(np.asarray(rec, float) - np.asarray(new, float))))
+
+
+def replay(run_dir: str | Path, *, corner_tol_px: float = CORNER_TOL_PX, twist_tol: float = TWIST_TOL,
+           vision_params: Path | None = None) -> ReplayResult:
+    run = read_run(run_dir)
+    st = run.start
+    camera = Camera(**st["camera"])
+    settings = servo_settings_from_dict(st["servo"])
+    f_T_c = np.asarray(st["f_T_c"], float)
+    b_T_o = None if st.get("b_T_o") is None else np.asarray(st["b_T_o"], float)
+    detector = _detector(run, vision_params)
+    diffs: list[Difference] = []
+    fd_rec = np.asarray(st["fd_px"], float)
+    if st.get("reference_source") == "image":
+        fd = np.asarray(detector.reference_corners_px, float).reshape(8)
+        d = _corner_diff(fd_rec, fd)
+        if d > corner_tol_px:
+            diffs.append(Difference(-1, "reference", fd_rec.round(3).tolist(), fd.round(3).tolist(), d))
+    else:
+        fd = fd_rec
+    law = make_controller(settings)
+    plan: Plan | None = None
+    max_c = max_v = 0.0
+    n = 0
+    for ev in run.events:
+        path = run.frame_path(ev)
+        if path is None or not path.is_file():
+            continue
+        image = cv2.imread(str(path), cv2.IMREAD_COLOR)
+        if image is None:
+            raise RunFolderError(f"{path}: not a readable image")
+        n += 1
+        det = detector.detect(image)
+        rec = (ev.get("detection") or {}).get("corners_px")
+        new = None if det.corners_px is None else np.asarray(det.corners_px, float)
+        d = _corner_diff(rec, new)
+        max_c = max(max_c, d)
+        if d > corner_tol_px:
+            what = "corners" if np.isfinite(d) else "detection"
+            diffs.append(Difference(ev["k"], what, rec if rec is None else np.round(rec, 3).tolist(),
+                                    det.reason if new is None else new.round(3).tolist(), d))
+        if new is None or ev.get("pose") is None:
+            continue
+        f = new.reshape(8)
+        if plan is None:
+            plan = plan_for(settings, f, fd)
+        step = servo_step(ev["k"], f, np.asarray(ev["pose"]["b_T_f"], float), plan=plan, law=law, camera=camera,
+                          f_T_c=f_T_c, settings=settings, b_T_o=b_T_o)
+        if ev.get("V") is None:
+            continue
+        dv = float(np.max(np.abs(np.asarray(ev["V"], float) - step.V)))
+        max_v = max(max_v, dv)
+        if dv > twist_tol:
+            diffs.append(Difference(ev["k"], "twist", np.round(ev["V"], 6).tolist(), step.V.round(6).tolist(), dv))
+    return ReplayResult(n, tuple(diffs), max_c, max_v, run.interrupted)
+
+
+def replay_cmd(run_dir: Path, corner_tol_px: float = CORNER_TOL_PX, twist_tol: float = TWIST_TOL,
+               vision: Path | None = None) -> None:
+    """Run the vision pipeline and the controller again on a run folder's frames and poses; exit 1 on differences."""
+    import typer
+
+    from .cli import fail
+
+    try:
+        res = replay(run_dir, corner_tol_px=corner_tol_px, twist_tol=twist_tol, vision_params=vision)
+    except RunFolderError as exc:
+        fail(str(exc))
+    note = " (interrupted run: no stop record)" if res.interrupted else ""
+    typer.echo(f"replayed {res.iterations} frames of {run_dir}{note}")
+    typer.echo(f"largest corner difference {res.max_corner_diff_px:.3g} px (tolerance {corner_tol_px}), "
+               f"largest twist difference {res.max_twist_diff:.3g} (tolerance {twist_tol})")
+    if not res.differences:
+        typer.echo("no differences")
+        return
+    for d in res.differences[:20]:
+        typer.echo(d.line())
+    if len(res.differences) > 20:
+        typer.echo(f"... and {len(res.differences) - 20} more")
+    typer.echo(f"{len(res.differences)} differences", err=True)
+    raise typer.Exit(1)

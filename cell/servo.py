@@ -1,0 +1,810 @@
+"""The operator's servo run (`cell servo`): the loop of the paper's Figure 1 in a cell.
+
+One iteration (section 5.2, read per iteration as NOTES.md explains):
+grab a frame -> detect the 4 ordered corners -> (first frame only) plan the image
+trajectory to the reference features -> depth of each corner -> SMC twist (eq. 11)
+-> next camera target ``b_T_c @ se3_exp(V, dt)`` -> flange target
+``b_T_c_target @ inv(f_T_c)`` -> send, wait for the acknowledgement and the new
+pose -> record the iteration (fsync) -> next frame.
+
+The loop is the same in every world; only its two edges change (a frame source
+and a robot link, see ../shared/ARCHITECTURE.md). ``servo_step`` is the pure core;
+``run_servo`` drives it over a source, a detector and a link and writes the run
+folder (cell/runlog.py).
+
+Exit codes of `cell servo` (also in the stop document as ``exit_code``):
+
+====  ==================  ==================================================
+code  reason              meaning
+====  ==================  ==================================================
+0     converged           error norm below the threshold for N frames
+2     bad_input           config, file or argument (nothing was moved)
+3     not_converged       step limit or timeout reached first
+4     features_lost       the plate was not found in a frame
+5     command_refused     a target was refused (PC-side limits or controller)
+6     controller_silent   no acknowledgement in time
+7     stale_pose          the controller's state did not advance
+8     link_error          the connection to the controller failed
+9     camera_error        the frame source failed
+130   interrupted         Ctrl-C
+====  ==================  ==================================================
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from contextlib import ExitStack
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from .camera import Camera, interaction_matrix_px, load_camera
+from .config import CONFIG_DIR, ConfigError, Section, load_yaml
+from .geometry import inv_T, pose_from_xyz_rpy, se3_exp
+from .planning import TIME_SCALINGS, TRAJECTORIES, Plan, make_plan
+from .robot import Robot, robot_from_file, with_camera
+from .target import Plate
+
+EXIT_CODES = {
+    "converged": 0, "bad_input": 2, "not_converged": 3, "features_lost": 4, "command_refused": 5,
+    "controller_silent": 6, "stale_pose": 7, "link_error": 8, "camera_error": 9, "interrupted": 130,
+}
+DEFAULT_CONFIG = CONFIG_DIR / "cell.yaml"
+
+
+# --- configuration ---------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class ServoSettings:
+    """How the loop runs: plan, law, depth, convergence and limits."""
+
+    plan_kind: str = "line"
+    plan_steps: int = 40  # the plan's duration in iterations (T = steps * dt)
+    plan_scaling: str = "linear"
+    controller: str = "smc"
+    gains: tuple[tuple[str, float], ...] = (("kp", 0.5), ("ks", 0.01))
+    dt: float = 1.0  # time units per iteration: 1 = the gains act per iteration (NOTES.md)
+    depth_mode: str = "plane"  # plane: from the robot pose and the target plane; fixed: depth_m
+    depth_m: float = 0.5
+    threshold_px: float = 1.0  # on the 8-vector norm of f - fd
+    consecutive: int = 3
+    max_iterations: int = 100
+    timeout_s: float = 300.0
+
+
+@dataclass(frozen=True)
+class Experiment:
+    """A Table 6 experiment: the robot's initial joints and the initial/desired views.
+
+    In the simulated cell the plate is placed in the base frame so that the initial
+    joints see the initial corners (planar PnP), and the reference image is rendered
+    at the camera pose that sees the desired corners.
+    """
+
+    name: str
+    q0_deg: np.ndarray
+    initial_px: np.ndarray  # (4, 2)
+    desired_px: np.ndarray  # (4, 2)
+    paper_iterations: int | None = None
+
+
+@dataclass(frozen=True)
+class CellConfig:
+    world: str  # "simulated" or "real"
+    camera: Camera
+    robot: Robot  # with the flange-to-camera transform f_T_c
+    plate: Plate
+    servo: ServoSettings
+    b_T_o: np.ndarray | None  # the target plane (plate pose) in the base frame; sim: from the experiment
+    experiment: Experiment | None
+    speedup: float = 50.0
+    remove_plate_at_frame: int | None = None
+    nuisances: dict | None = None
+    workspace_override: dict | None = None  # simulated cell: flange workspace box (mm) replacing irc5.yaml's
+    source: dict = field(default_factory=dict)  # real: webcam settings
+    irc5_path: Path | None = None
+    reference_image: Path | None = None
+    reference_px: np.ndarray | None = None
+    vision_params: Path | None = None
+    output_root: Path = Path("runs")
+    path: Path | None = None
+    text: str = ""
+
+
+def servo_settings_from_dict(d: dict) -> ServoSettings:
+    """Inverse of ``dataclasses.asdict`` (as a run's start document holds the settings)."""
+    return ServoSettings(**{**d, "gains": tuple((str(k), float(v)) for k, v in d["gains"])})
+
+
+CONTROLLER_GAINS = {"smc": ("kp", "ks"), "ibvs": ("lam",), "pd-smc": ("kp", "kd", "eta", "phi")}
+
+
+def _pose_section(sec: Section, key: str) -> np.ndarray:
+    p = sec.sub(key)
+    p.unknown_keys({"xyz_m", "rpy_deg"})
+    return pose_from_xyz_rpy(p.vector("xyz_m", 3), np.radians(p.vector("rpy_deg", 3, [0, 0, 0])))
+
+
+def _path(sec: Section, key: str, base: Path, default: Any = ...) -> Path | None:
+    value = sec.raw(key, default)
+    if value is None:
+        return None
+    if not isinstance(value, str):
+        raise sec.error(key, value, "expected a file path")
+    p = Path(value)
+    for candidate in ((p,) if p.is_absolute() else (base / p, CONFIG_DIR / p)):
+        if candidate.exists():
+            return candidate
+    raise sec.error(key, value, f"file not found (looked in {base} and {CONFIG_DIR})")
+
+
+def _corners(sec: Section, key: str) -> np.ndarray:
+    value = sec.raw(key)
+    if not isinstance(value, list) or len(value) != 4:
+        raise sec.error(key, value, "expected 4 corners [[u, v], ...] in px")
+    return np.array([Section(sec.file, {"c": c}, f"{sec._field(key)}[{i}]").vector("c", 2)
+                     for i, c in enumerate(value)])
+
+
+def load_experiment(name_or_path: str) -> Experiment:
+    """A Table 6 experiment (``test5``, ``test6`` or a YAML path) from config/scenarios/."""
+    from .config import resolve_named
+
+    path = resolve_named(name_or_path, "scenarios", "scenario")
+    sec = Section(path, load_yaml(path))
+    sec.unknown_keys({"name", "initial_joints_deg", "initial_px", "desired_px", "paper_iterations"})
+    if not sec.has("initial_joints_deg"):
+        raise sec.error("initial_joints_deg", None,
+                        "the servo cell needs an experiment with the robot's initial joints (test5, test6)")
+    pi = sec.raw("paper_iterations", None)
+    return Experiment(sec.str("name", path.stem), np.array(sec.vector("initial_joints_deg", 6)),
+                      _corners(sec, "initial_px"), _corners(sec, "desired_px"),
+                      None if pi is None else sec.int("paper_iterations", lo=1))
+
+
+def _servo_settings(sec: Section) -> ServoSettings:
+    plan = sec.sub("plan", {})
+    plan.unknown_keys({"kind", "steps", "scaling"})
+    ctl = sec.sub("controller", {})
+    kind = ctl.str("kind", "smc", choices=CONTROLLER_GAINS)
+    ctl.unknown_keys({"kind", *CONTROLLER_GAINS[kind]})
+    defaults = {"kp": 0.5, "ks": 0.01, "lam": 0.5}
+    gains = tuple((g, ctl.num(g, defaults.get(g, ...), nonneg=True)) for g in CONTROLLER_GAINS[kind])
+    depth = sec.sub("depth", {})
+    depth.unknown_keys({"mode", "depth_m"})
+    conv = sec.sub("convergence", {})
+    conv.unknown_keys({"threshold_px", "consecutive"})
+    lim = sec.sub("limits", {})
+    lim.unknown_keys({"max_iterations", "timeout_s"})
+    return ServoSettings(
+        plan_kind=plan.str("kind", "line", choices=TRAJECTORIES), plan_steps=plan.int("steps", 40, lo=1),
+        plan_scaling=plan.str("scaling", "linear", choices=TIME_SCALINGS), controller=kind, gains=gains,
+        dt=sec.num("iteration_dt", 1.0, positive=True),
+        depth_mode=depth.str("mode", "plane", choices=("plane", "fixed")),
+        depth_m=depth.num("depth_m", 0.5, positive=True),
+        threshold_px=conv.num("threshold_px", 1.0, positive=True), consecutive=conv.int("consecutive", 3, lo=1),
+        max_iterations=lim.int("max_iterations", 100, lo=1), timeout_s=lim.num("timeout_s", 300.0, positive=True),
+    )
+
+
+TOP_KEYS = {"world", "camera", "robot", "flange_T_camera", "plate", "simulation", "source", "irc5", "target_plane",
+            "reference", "vision", "plan", "controller", "iteration_dt", "depth", "convergence", "limits", "output"}
+
+
+def load_cell_config(path: str | Path | None = None, *, scenario: str | None = None) -> CellConfig:
+    """The cell of ``path`` (default: the built-in simulated cell, config/cell.yaml), validated.
+
+    ``scenario`` overrides ``simulation.scenario`` (``cell servo --scenario test6``).
+    """
+    path = Path(path) if path is not None else DEFAULT_CONFIG
+    data = load_yaml(path)
+    sec = Section(path, data)
+    sec.unknown_keys(TOP_KEYS)
+    base = path.resolve().parent
+    world = sec.str("world", "simulated", choices=("simulated", "real"))
+    cam_name = sec.str("camera", "webcam")
+    try:
+        camera = load_camera(cam_name)
+    except ConfigError as exc:
+        raise sec.error("camera", cam_name, str(exc)) from None
+    robot = robot_from_file(_path(sec, "robot", base, "robot.yaml"))
+    robot = with_camera(robot, _pose_section(sec, "flange_T_camera")) if sec.has("flange_T_camera") else robot
+    pl = sec.sub("plate")
+    pl.unknown_keys({"width_m", "height_m"})
+    plate = Plate(pl.num("width_m", positive=True), pl.num("height_m", positive=True))
+    ref = sec.sub("reference", {})
+    ref.unknown_keys({"image", "features_px"})
+    out = sec.sub("output", {})
+    out.unknown_keys({"root"})
+    common = dict(
+        world=world, camera=camera, robot=robot, plate=plate, servo=_servo_settings(sec),
+        reference_image=_path(ref, "image", base, None),
+        reference_px=_corners(ref, "features_px") if ref.has("features_px") else None,
+        vision_params=_path(sec, "vision", base, None), output_root=Path(out.str("root", "runs")),
+        path=path, text=path.read_text(),
+    )
+    if world == "simulated":
+        sim = sec.sub("simulation", {})
+        sim.unknown_keys({"scenario", "speedup", "nuisances", "remove_plate_at_frame", "workspace_mm"})
+        ws = sim.sub("workspace_mm", {})
+        ws.unknown_keys({"x_min", "x_max", "y_min", "y_max", "z_min", "z_max"})
+        workspace = {k: ws.num(k) for k in ws.data}
+        name = scenario or sim.str("scenario", "test5")
+        try:
+            exp = load_experiment(name)
+        except ConfigError as exc:
+            if scenario is None:
+                raise sim.error("scenario", name, str(exc)) from None
+            raise
+        rp = sim.raw("remove_plate_at_frame", None)
+        nuis = sim.raw("nuisances", None)
+        if nuis is not None and not isinstance(nuis, dict):
+            raise sim.error("nuisances", nuis, "expected a mapping of nuisance settings")
+        return CellConfig(**common, b_T_o=None, experiment=exp, speedup=sim.num("speedup", 50.0, positive=True),
+                          remove_plate_at_frame=None if rp is None else sim.int("remove_plate_at_frame", lo=0),
+                          nuisances=nuis, workspace_override=workspace or None,
+                          irc5_path=_path(sec, "irc5", base, None))
+    if scenario is not None:
+        raise ConfigError(path, "world", world, "--scenario applies to the simulated cell only")
+    src = sec.sub("source")
+    src.unknown_keys({"device", "width_px", "height_px", "fps"})
+    device = src.raw("device")
+    if isinstance(device, bool) or not isinstance(device, (int, str)):
+        raise src.error("device", device, "expected a device index or a URL")
+    source = {"device": device, "width_px": src.int("width_px", camera.width_px, lo=1),
+              "height_px": src.int("height_px", camera.height_px, lo=1), "fps": src.num("fps", 30.0, positive=True)}
+    if (source["width_px"], source["height_px"]) != (camera.width_px, camera.height_px):
+        raise src.error("width_px", [source["width_px"], source["height_px"]],
+                        f"must match the camera '{cam_name}' ({camera.width_px}x{camera.height_px})")
+    if common["reference_image"] is None:
+        raise ref.error("image", None, "the real cell needs a reference image (the desired view)")
+    return CellConfig(**common, b_T_o=_pose_section(sec, "target_plane") if sec.has("target_plane") else None,
+                      experiment=None, source=source, irc5_path=_path(sec, "irc5", base))
+
+
+def check_depth_source(cfg: CellConfig) -> None:
+    if cfg.servo.depth_mode == "plane" and cfg.world == "real" and cfg.b_T_o is None:
+        raise ConfigError(cfg.path, "target_plane", None, "depth.mode 'plane' needs the target plane's pose")
+
+
+# --- the pure core ---------------------------------------------------------------------------
+
+def depths_from_plane(camera: Camera, uv_px: np.ndarray, b_T_c: np.ndarray, b_T_o: np.ndarray) -> np.ndarray:
+    """Depth Z (4,) m of each corner: its viewing ray cut with the known target plane.
+
+    The plane is z = 0 of the plate frame o; the camera pose comes from the robot
+    (as the experiments did: "the depth is directly calculated from ... the
+    manipulator", section 5.2). Raises ValueError if a ray misses the plane ahead.
+    """
+    c_T_o = inv_T(b_T_c) @ b_T_o
+    n, p0 = c_T_o[:3, 2], c_T_o[:3, 3]
+    xy = camera.normalize(uv_px)
+    rays = np.column_stack([xy, np.ones(len(xy))])  # z = 1, so the ray parameter is the depth
+    denom = rays @ n
+    with np.errstate(divide="ignore", invalid="ignore"):
+        Z = (n @ p0) / denom
+    if not np.all(np.isfinite(Z)) or np.any(Z <= 0):
+        raise ValueError(f"a corner's viewing ray does not meet the target plane in front of the camera: Z = {Z}")
+    return Z
+
+
+@dataclass(frozen=True)
+class Step:
+    """One control step's values (features px, twist m/iter or m/s and rad likewise, poses 4x4 m)."""
+
+    k: int
+    f_px: np.ndarray
+    f_plan_px: np.ndarray
+    fdot_plan_px: np.ndarray
+    e_px: np.ndarray  # f - f_plan (the SMC's error, eq. 6)
+    e_final_norm_px: float  # |f - fd|, the convergence measure
+    Z_m: np.ndarray
+    V: np.ndarray
+    b_T_c: np.ndarray
+    b_T_c_target: np.ndarray
+    b_T_f_target: np.ndarray
+
+
+def make_controller(settings: ServoSettings):
+    from .control import IBVS, PDSMC, SMC
+
+    g = dict(settings.gains)
+    return {"smc": lambda: SMC(g["kp"], g["ks"]), "ibvs": lambda: IBVS(g["lam"]),
+            "pd-smc": lambda: PDSMC(g["kp"], g["kd"], g["eta"], g["phi"])}[settings.controller]()
+
+
+def plan_for(settings: ServoSettings, f0_px: np.ndarray, fd_px: np.ndarray) -> Plan:
+    """Planned once, from the first detection to the reference features."""
+    return make_plan(settings.plan_kind, f0_px, fd_px, settings.plan_steps * settings.dt,
+                     scaling=settings.plan_scaling)
+
+
+def servo_step(k: int, f_px: np.ndarray, b_T_f: np.ndarray, *, plan: Plan, law, camera: Camera, f_T_c: np.ndarray,
+               settings: ServoSettings, b_T_o: np.ndarray | None) -> Step:
+    """The control part of iteration k: twist (eq. 11) and the next flange target."""
+    b_T_c = b_T_f @ f_T_c
+    uv = f_px.reshape(4, 2)
+    if settings.depth_mode == "plane":
+        Z = depths_from_plane(camera, uv, b_T_c, b_T_o)
+    else:
+        Z = np.full(4, settings.depth_m)
+    t = k * settings.dt
+    f_plan, fdot_plan = plan.at(t)
+    ref = f_plan if law.tracks_plan else plan.fd_px
+    J_hat = interaction_matrix_px(camera, uv, Z)
+    V = law.twist(f_px, ref, fdot_plan if law.tracks_plan else np.zeros(8), J_hat, settings.dt)
+    b_T_c_target = b_T_c @ se3_exp(V, settings.dt)
+    return Step(k, f_px, f_plan, fdot_plan, f_px - f_plan, float(np.linalg.norm(f_px - plan.fd_px)), Z, V,
+                b_T_c, b_T_c_target, b_T_c_target @ inv_T(f_T_c))
+
+
+def settle_iteration(errors_px: list[float], threshold_px: float) -> int | None:
+    """The iteration from which the error stayed below the threshold to the end (None if it did not end so)."""
+    k = None
+    for i, e in enumerate(errors_px):
+        if e is not None and e < threshold_px:
+            k = i if k is None else k
+        else:
+            k = None
+    return k
+
+
+# --- the loop --------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Outcome:
+    reason: str  # a key of EXIT_CODES
+    message: str
+    summary: dict
+
+    @property
+    def exit_code(self) -> int:
+        return EXIT_CODES[self.reason]
+
+
+@dataclass(frozen=True)
+class World:
+    """The two edges of the loop plus what the run must know about them."""
+
+    source: Any  # grab() -> vision.sources.Frame
+    link: Any  # read_state(), move(b_T_f), stop()
+    detector: Any  # detect(image) -> Detection
+    fd_px: np.ndarray  # the reference features (8,)
+    b_T_o: np.ndarray | None  # the target plane, for depth_mode 'plane'
+    reference_bgr: np.ndarray | None
+    meta: dict  # for the start document (world, scenario, mock port, ...)
+    # When the last frame's exposure began (perf_counter s), if the source can tell: the
+    # simulated camera's rendering is its exposure, timed apart from our grab like the
+    # wait for a webcam's next frame. None: the whole grab counts as software time.
+    exposure_started: Callable[[], float | None] = lambda: None
+
+
+def _classify(exc: BaseException) -> str:
+    """The stop reason of an exception from a link or a source."""
+    from .link import CommandRefused, LinkTimeout, StalePose
+    from vision.sources import FrameSourceError
+
+    if isinstance(exc, KeyboardInterrupt):
+        return "interrupted"
+    if isinstance(exc, CommandRefused):
+        return "command_refused"
+    if isinstance(exc, LinkTimeout):
+        return "controller_silent"
+    if isinstance(exc, StalePose):
+        return "stale_pose"
+    if isinstance(exc, FrameSourceError):
+        return "camera_error"
+    return "link_error"
+
+
+def state_record(s) -> dict | None:
+    if s is None:
+        return None
+    return {"seq": s.seq, "status": s.status, "reason": s.reason, "b_T_f": np.asarray(s.b_T_f),
+            "q_deg": np.asarray(s.q_deg), "t_s": s.t_s}
+
+
+def detection_record(d) -> dict:
+    return {"corners_px": None if d.corners_px is None else np.asarray(d.corners_px), "reason": d.reason,
+            "rectangularity": d.rectangularity, "circularity": d.circularity, "ms": d.ms}
+
+
+def _ms(t0: float, t1: float) -> float:
+    return (t1 - t0) * 1000.0
+
+
+def summarize(events: list[dict], settings: ServoSettings, reason: str, paper_iterations: int | None) -> dict:
+    """The numbers of the one-screen summary (also the stop document's ``summary``)."""
+    errs = [e.get("e_final_px") for e in events]
+    k_settle = settle_iteration(errs, settings.threshold_px) if reason == "converged" else None
+    soft = [e["ms"]["software"] for e in events if e.get("ms", {}).get("software") is not None and e.get("sent")]
+    stages = {}
+    for stage in ("frame", "grab", "detect", "control", "send", "wait", "record", "link"):
+        vals = [e["ms"][stage] for e in events if e.get("ms", {}).get(stage) is not None]
+        stages[stage] = round(float(np.median(vals)), 3) if vals else None
+    cycles = [sum(v for k, v in e["ms"].items() if k in ("frame", "grab", "detect", "record", "control", "link"))
+              for e in events if e.get("sent")]
+    borders = [e["min_border_px"] for e in events if e.get("min_border_px") is not None]
+    last = next((e for e in reversed(events) if e.get("e_final_px") is not None), None)
+    return {
+        "iterations_to_converge": k_settle,
+        "paper_iterations": paper_iterations,
+        "frames": len(events),
+        "commands_sent": sum(1 for e in events if e.get("sent")),
+        "final_error_px": None if last is None else round(last["e_final_px"], 4),
+        "threshold_px": settings.threshold_px,
+        "all_features_in_view": bool(borders) and len(borders) == len(events) and min(borders) >= 0,
+        "min_border_px": round(min(borders), 2) if borders else None,
+        "software_ms_median": round(float(np.median(soft)), 3) if soft else None,
+        "software_ms_p95": round(float(np.percentile(soft, 95)), 3) if soft else None,
+        "cycle_ms_median": round(float(np.median(cycles)), 3) if cycles else None,
+        "stage_ms_median": stages,
+    }
+
+
+def run_servo(cfg: CellConfig, world: World, writer, on_iteration: Callable[[dict], None] = lambda e: None,
+              clock: Callable[[], float] = time.perf_counter) -> Outcome:
+    """Drive the loop until convergence or a stop; every iteration is on disk before the next command.
+
+    On any stop (features lost, refused or unacknowledged command, stale pose, camera
+    failure, Ctrl-C) no further command is sent and the controller is told to stop.
+    """
+    s = cfg.servo
+    law = make_controller(s)
+    f_T_c = cfg.robot.f_T_c
+    events: list[dict] = []
+    plan: Plan | None = None
+    streak = 0
+    t_start = clock()
+    reason, message = "not_converged", f"no convergence within {s.max_iterations} iterations"
+    state = None
+
+    def finish(ev: dict) -> None:
+        writer.append(ev)
+        events.append(ev)
+        on_iteration(ev)
+
+    try:
+        state = world.link.read_state()
+        for k in range(s.max_iterations + 1):
+            if k == s.max_iterations:
+                break
+            if clock() - t_start > s.timeout_s:
+                reason, message = "not_converged", f"timeout after {s.timeout_s} s"
+                break
+            ev: dict[str, Any] = {"k": k, "t_s": clock() - t_start, "state": "tracking", "sent": False,
+                                  "pose": state_record(state)}
+            t0 = clock()
+            frame = world.source.grab()
+            t1 = clock()
+            exposed = world.exposure_started()
+            frame_ms = _ms(exposed, t1) if exposed is not None and t0 <= exposed <= t1 else 0.0
+            det = world.detector.detect(frame.image)
+            t2 = clock()
+            ev["frame"] = writer.write_frame(k, frame.image)
+            ev.update(frame_index=frame.index, frame_t_s=frame.t_s, detection=detection_record(det))
+            t3 = clock()
+            ms = {"frame": frame_ms, "grab": _ms(t0, t1) - frame_ms, "detect": _ms(t1, t2), "record": _ms(t2, t3)}
+            ev["ms"] = ms
+            if det.corners_px is None:
+                ev["state"] = "features_lost"
+                finish(ev)
+                reason, message = "features_lost", f"frame {k}: plate not found ({det.reason})"
+                break
+            f = np.asarray(det.corners_px, float).reshape(8)
+            ev["min_border_px"] = float(np.min(cfg.camera.border_distance_px(f.reshape(4, 2))))
+            if plan is None:
+                plan = plan_for(s, f, world.fd_px)
+            t4 = clock()
+            step = servo_step(k, f, np.asarray(state.b_T_f), plan=plan, law=law, camera=cfg.camera, f_T_c=f_T_c,
+                              settings=s, b_T_o=world.b_T_o)
+            t5 = clock()
+            ms["control"] = _ms(t4, t5)
+            ev.update(f_px=step.f_px, f_plan_px=step.f_plan_px, fdot_plan_px=step.fdot_plan_px, e_px=step.e_px,
+                      e_norm_px=float(np.linalg.norm(step.e_px)), e_final_px=step.e_final_norm_px, Z_m=step.Z_m,
+                      V=step.V, b_T_c=step.b_T_c, b_T_c_target=step.b_T_c_target, b_T_f_target=step.b_T_f_target)
+            streak = streak + 1 if step.e_final_norm_px < s.threshold_px else 0
+            if streak >= s.consecutive:
+                ev["state"] = "converged"
+                ms["software"] = ms["grab"] + ms["detect"] + ms["control"]
+                finish(ev)
+                reason, message = "converged", f"|f - fd| < {s.threshold_px} px for {s.consecutive} frames"
+                break
+            ev["state"] = "tracking" if k < s.plan_steps else "holding"
+            sent_at = [None]
+            try:
+                t6 = clock()
+                sent = _move(world.link, step.b_T_f_target, lambda: sent_at.__setitem__(0, clock()))
+                t7 = clock()
+            except BaseException as exc:  # record the failed iteration, then stop below
+                ev["error"] = {"kind": type(exc).__name__, "message": str(exc)}
+                ev["state"] = _classify(exc)
+                finish(ev)
+                raise
+            ev["sent"] = True
+            ev["ack"] = state_record(sent)
+            ms["link"] = _ms(t6, t7)
+            # Without the link's word on when the command was out, the whole exchange
+            # (send + motion + acknowledgement) counts as "send": an upper bound.
+            ms["send"] = _ms(t6, sent_at[0]) if sent_at[0] is not None else ms["link"]
+            ms["wait"] = ms["link"] - ms["send"]
+            ms["software"] = ms["grab"] + ms["detect"] + ms["control"] + ms["send"]
+            finish(ev)
+            state = sent
+    except BaseException as exc:  # noqa: BLE001 - every stop is recorded, Ctrl-C included
+        reason = _classify(exc)
+        message = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
+        if not isinstance(exc, (KeyboardInterrupt, Exception)):
+            raise
+    stop_error = _tell_stop(world.link)
+    summary = summarize(events, s, reason, cfg.experiment.paper_iterations if cfg.experiment else None)
+    if stop_error:
+        summary["stop_command"] = stop_error
+    return Outcome(reason, message, summary)
+
+
+def _move(link, b_T_f_target: np.ndarray, on_sent: Callable[[], None]):
+    """link.move, telling ``on_sent`` when the command is committed if the link can say so."""
+    import inspect
+
+    try:
+        takes_hook = "on_sent" in inspect.signature(link.move).parameters
+    except (TypeError, ValueError):  # pragma: no cover - builtins without a signature
+        takes_hook = False
+    return link.move(b_T_f_target, on_sent=on_sent) if takes_hook else link.move(b_T_f_target)
+
+
+def _tell_stop(link) -> str | None:
+    """Tell the controller to stop; a failure here is recorded, never raised over the real reason."""
+    try:
+        link.stop()
+        return None
+    except BaseException as exc:  # noqa: BLE001 - the controller may be the thing that failed
+        return f"stop command failed: {type(exc).__name__}: {exc}"
+
+
+# --- the terminal ----------------------------------------------------------------------------
+
+PROGRESS_HEADER = "  it    |e| px   v mm/it (x y z)        w deg/it (x y z)     cycle ms  sw ms  state"
+
+
+def progress_line(ev: dict) -> str:
+    """One iteration on the terminal: iteration, error norm, twist, cycle time, state."""
+    V = ev.get("V")
+    err = ev.get("e_final_px")
+    ms = ev.get("ms", {})
+    cyc = sum(v for k, v in ms.items() if k in ("frame", "grab", "detect", "record", "control", "link"))
+    twist = " " * 44 if V is None else (" ".join(f"{x * 1000:+6.2f}" for x in V[:3]) + "  "
+                                        + " ".join(f"{math.degrees(x):+5.2f}" for x in V[3:]))
+    err_s = "       -" if err is None else f"{err:8.2f}"
+    sw = ms.get("software")
+    return f"{ev['k']:4d} {err_s}   {twist}  {cyc:7.1f} {'    -' if sw is None else f'{sw:6.1f}'}  {ev['state']}"
+
+
+def summary_table(outcome: Outcome, run_dir: Path):
+    from rich.table import Table
+
+    t = Table(title=f"cell servo: {outcome.reason} (exit {outcome.exit_code})", show_header=False)
+    t.add_column(style="bold")
+    t.add_column()
+    s = outcome.summary
+    rows = [("message", outcome.message),
+            ("iterations to converge", f"{s['iterations_to_converge']}" + (
+                f"  (paper: {s['paper_iterations']})" if s.get("paper_iterations") else "")),
+            ("frames / commands sent", f"{s['frames']} / {s['commands_sent']}"),
+            ("final error", f"{s['final_error_px']} px (threshold {s['threshold_px']} px)"),
+            ("all features in view", f"{s['all_features_in_view']} (closest to border {s['min_border_px']} px)"),
+            ("software ms / iteration", f"median {s['software_ms_median']}, p95 {s['software_ms_p95']} "
+                                        "(grab + detect + control + send)"),
+            ("cycle ms / iteration", f"median {s['cycle_ms_median']} (with frame exposure, recording, "
+                                     "motion and acknowledgement)"),
+            ("stage medians ms", ", ".join(f"{k} {v}" for k, v in s["stage_ms_median"].items())),
+            ("run folder", str(run_dir))]
+    if s.get("stop_command"):
+        rows.insert(1, ("stop command", s["stop_command"]))
+    for r in rows:
+        t.add_row(*r)
+    return t
+
+
+# --- the worlds: the loop's two edges --------------------------------------------------------
+
+def experiment_geometry(cfg: CellConfig) -> tuple[np.ndarray, np.ndarray, float]:
+    """(b_T_o, c_T_o at the desired view, PnP misfit px) of the simulated cell's experiment.
+
+    The plate is put where the experiment's initial joints see its initial corners,
+    and the desired view is the camera pose that sees its desired corners (Table 6).
+    """
+    from .scenario import pose_from_corners
+
+    exp = cfg.experiment
+    b_T_c0 = cfg.robot.fk_camera(np.radians(exp.q0_deg))
+    o_T_c0, rms0 = pose_from_corners(cfg.camera, cfg.plate, exp.initial_px)
+    o_T_cd, rms_d = pose_from_corners(cfg.camera, cfg.plate, exp.desired_px)
+    return b_T_c0 @ inv_T(o_T_c0), inv_T(o_T_cd), max(rms0, rms_d)
+
+
+def _detector(cfg: CellConfig, reference_bgr: np.ndarray):
+    from vision.pipeline import Detector, ReferenceImageError, load_params
+
+    try:
+        return Detector.from_reference(reference_bgr, load_params(cfg.vision_params))
+    except ReferenceImageError as exc:
+        where = str(cfg.reference_image) if cfg.reference_image else "rendered reference view"
+        raise ConfigError(cfg.path, "reference.image", where, str(exc)) from None
+
+
+def _reference_features(cfg: CellConfig, detector) -> np.ndarray:
+    if cfg.reference_px is not None:
+        return cfg.reference_px.reshape(8).copy()
+    return np.asarray(detector.reference_corners_px, float).reshape(8)
+
+
+def _nuisances(cfg: CellConfig):
+    from dataclasses import fields
+
+    from vision.render import Nuisances
+
+    if not cfg.nuisances:
+        return None
+    allowed = {f.name for f in fields(Nuisances)} - {"distractors"}
+    sec = Section(cfg.path, cfg.nuisances, "simulation.nuisances")
+    sec.unknown_keys(allowed)
+    return Nuisances(**{k: (sec.int(k) if k == "jpeg_quality" else sec.num(k, nonneg=True)) for k in cfg.nuisances})
+
+
+def link_settings(cfg: CellConfig, workspace_override: dict | None = None):
+    from .protocol import load_link_config
+
+    lc = load_link_config(cfg.irc5_path)
+    if workspace_override:
+        lc = replace(lc, limits=replace(lc.limits, **workspace_override))
+    return lc
+
+
+def simulated_world(cfg: CellConfig, stack: ExitStack, faults=None, link_overrides: dict | None = None) -> World:
+    """The built-in cell: mock IRC5 in-process (real FTP on 127.0.0.1), rendered frames, real vision."""
+    from vision.render import render_plate
+    from vision.sources import SimulatedCamera
+
+    from .mock_irc5 import Faults, mock_cell
+
+    b_T_o, c_T_o_d, misfit = experiment_geometry(cfg)
+    reference = render_plate(cfg.camera, cfg.plate, c_T_o_d)
+    detector = _detector(cfg, reference)
+    mock, link = stack.enter_context(mock_cell(
+        q0_deg=tuple(cfg.experiment.q0_deg), speedup=cfg.speedup, faults=faults or Faults(),
+        cfg=link_settings(cfg, cfg.workspace_override), **(link_overrides or {})))
+    f_T_c = cfg.robot.f_T_c
+    frames = iter(range(1 << 62))
+    gone = cfg.remove_plate_at_frame
+    exposure = [None]
+
+    def c_T_o() -> np.ndarray:
+        # The camera renders from the arm's true pose, not from what the link reported.
+        exposure[0] = time.perf_counter()
+        if gone is not None and next(frames) >= gone:
+            return np.array([[1.0, 0, 0, 5.0], [0, 1.0, 0, 0], [0, 0, 1.0, 1.0], [0, 0, 0, 1.0]])  # out of view
+        return inv_T(mock.true_b_T_f() @ f_T_c) @ b_T_o
+
+    source = stack.enter_context(SimulatedCamera(cfg.camera, cfg.plate, c_T_o, nuisances=_nuisances(cfg)))
+    return World(source, link, detector, _reference_features(cfg, detector), b_T_o, reference,
+                 {"world": "simulated", "scenario": cfg.experiment.name, "mock_port": mock.port,
+                  "speedup": cfg.speedup, "pnp_misfit_px": misfit, "c_T_o_desired": c_T_o_d,
+                  "experiment": {"q0_deg": cfg.experiment.q0_deg, "initial_px": cfg.experiment.initial_px,
+                                 "desired_px": cfg.experiment.desired_px,
+                                 "paper_iterations": cfg.experiment.paper_iterations}},
+                 exposure_started=lambda: exposure[0])
+
+
+def real_world(cfg: CellConfig, stack: ExitStack) -> World:
+    """The real cell: webcam + IRC5 over FTP."""
+    import cv2
+
+    from vision.sources import WebcamSource
+
+    from .irc5 import IRC5Link
+
+    check_depth_source(cfg)
+    reference = cv2.imread(str(cfg.reference_image), cv2.IMREAD_COLOR)
+    if reference is None:
+        raise ConfigError(cfg.path, "reference.image", str(cfg.reference_image), "not a readable image")
+    detector = _detector(cfg, reference)  # a reference without a plate fails here, before anything moves
+    src = cfg.source
+    source = stack.enter_context(WebcamSource(src["device"], src["width_px"], src["height_px"], src["fps"]))
+    link = stack.enter_context(IRC5Link(link_settings(cfg)))
+    return World(source, link, detector, _reference_features(cfg, detector), cfg.b_T_o, reference,
+                 {"world": "real", "scenario": None})
+
+
+def start_document(cfg: CellConfig, world: World) -> dict:
+    from dataclasses import asdict
+
+    return {
+        **world.meta, "config_file": str(cfg.path),
+        "camera": {k: getattr(cfg.camera, k) for k in ("fx_px", "fy_px", "u0_px", "v0_px", "width_px", "height_px",
+                                                      "name")},
+        "plate": {"width_m": cfg.plate.width_m, "height_m": cfg.plate.height_m},
+        "f_T_c": cfg.robot.f_T_c, "b_T_o": world.b_T_o, "fd_px": world.fd_px,
+        "reference_source": "config" if cfg.reference_px is not None else "image",
+        "servo": asdict(cfg.servo), "exit_codes": EXIT_CODES,
+    }
+
+
+def _vision_text(cfg: CellConfig) -> dict[str, str]:
+    path = cfg.vision_params or (CONFIG_DIR / "vision.yaml")
+    return {"vision.yaml": Path(path).read_text()} if Path(path).is_file() else {}
+
+
+def open_run(cfg: CellConfig, world: World, root: Path | None = None):
+    from .runlog import RunWriter, new_run_dir
+
+    name = cfg.experiment.name if cfg.experiment else "real"
+    path = new_run_dir(root or cfg.output_root, name)
+    return RunWriter(path, start_document(cfg, world), cfg.text, world.reference_bgr, _vision_text(cfg))
+
+
+def stop_document(outcome: Outcome) -> dict:
+    return {"reason": outcome.reason, "exit_code": outcome.exit_code, "message": outcome.message,
+            "summary": outcome.summary}
+
+
+# --- the command -----------------------------------------------------------------------------
+
+def build_world(cfg: CellConfig, stack: ExitStack) -> World:
+    return simulated_world(cfg, stack) if cfg.world == "simulated" else real_world(cfg, stack)
+
+
+def servo(cfg: CellConfig, *, out_root: Path | None = None, console=None, world_factory=build_world) -> tuple[Outcome, Path]:
+    """One servo run, start to finish: world up, run folder, loop, stop document, world down."""
+    from rich.console import Console
+
+    console = console or Console()
+    with ExitStack() as stack:
+        world = world_factory(cfg, stack)  # nothing is written before the world is up
+        writer = open_run(cfg, world, out_root)
+        console.print(f"run folder: {writer.path}")
+        console.print(PROGRESS_HEADER, highlight=False)
+        outcome = run_servo(cfg, world, writer,
+                            on_iteration=lambda ev: console.print(progress_line(ev), highlight=False))
+        writer.close(stop_document(outcome))
+    console.print(summary_table(outcome, writer.path))
+    return outcome, writer.path
+
+
+def servo_cmd(
+    config: Path | None = None,
+    scenario: str | None = None,
+    out: Path | None = None,
+    max_iterations: int | None = None,
+) -> None:
+    """Servo to the reference view (the paper's Figure 1 loop); with no --config, the built-in simulated cell.
+
+    --scenario test5|test6 picks the simulated cell's experiment (Table 6). Prints
+    the run folder. Exit codes: 0 converged, 2 bad input, 3 not converged (step limit
+    or timeout), 4 features lost, 5 command refused, 6 controller silent, 7 stale
+    pose, 8 link error, 9 camera error, 130 interrupted (Ctrl-C).
+    """
+    import typer
+
+    from .cli import fail
+    from .link import LinkError
+    from vision.sources import FrameSourceError
+
+    try:
+        cfg = load_cell_config(config, scenario=scenario)
+        if max_iterations is not None:
+            if max_iterations < 1:
+                raise ConfigError(None, "--max-iterations", max_iterations, "must be >= 1")
+            cfg = replace(cfg, servo=replace(cfg.servo, max_iterations=max_iterations))
+        outcome, _ = servo(cfg, out_root=out)
+    except ConfigError as exc:
+        fail(str(exc))
+    except (LinkError, FrameSourceError, OSError) as exc:  # before the first frame: nothing moved
+        fail(f"cannot start the cell: {type(exc).__name__}: {exc}", code=EXIT_CODES[_classify(exc)])
+    except KeyboardInterrupt:
+        fail("interrupted before the run started", code=EXIT_CODES["interrupted"])
+    raise typer.Exit(outcome.exit_code)

@@ -1,0 +1,27 @@
+# The built-in simulated cell: what `cell servo` runs with no --config.
+# The mock IRC5 runs in-process on 127.0.0.1 (ephemeral port) and is driven through the real FTP
+# client; the simulated camera renders the plate from the mock robot's true pose; the real vision
+# pipeline detects the corners. Everything else is as the real cell (config/cell.example.yaml).
+world: simulated
+camera: webcam                       # config/cameras.yaml: Table 5 (1024 x 576, f = 1429 px)
+robot: robot.yaml                    # Table 1
+# Camera on the flange (m, deg): a wrist webcam held off the tool axis, as on a real bracket.
+flange_T_camera: {xyz_m: [0.0, -0.045, 0.035], rpy_deg: [0, 0, 0]}
+plate: {width_m: 0.1375, height_m: 0.0373}   # the experiments' object (NOTES.md)
+simulation:
+  scenario: test5                    # config/scenarios/test5.yaml or test6.yaml (Table 6)
+  speedup: 50                        # the mock arm moves this many times faster than the real one
+  nuisances: null                    # simulated-camera nuisances (vision's SimulatedCamera); null = clean
+  remove_plate_at_frame: null        # fault drill: the plate disappears from this frame on
+  # The simulated table is lower than config/irc5.yaml's workspace floor: Test 6's plate lies 0.26 m
+  # below the base, so its desired view puts the flange near z = 0. Only the floor is changed.
+  workspace_mm: {z_min: -150.0}
+reference: {}                        # simulated: the reference image is rendered at the desired view
+vision: null                         # vision parameter file; null = the pipeline's defaults
+plan: {kind: line, steps: 40, scaling: linear}   # section 5.2: straight line over 40 steps
+controller: {kind: smc, kp: 0.5, ks: 0.01}       # eq. 11, section 5.2 gains
+iteration_dt: 1.0                    # gains per iteration (NOTES.md): the step is one iteration
+depth: {mode: plane}                 # plane: rays cut with the target plane at the robot's pose
+convergence: {threshold_px: 1.0, consecutive: 3} # |f - fd| (8-vector, px) below 1 px for 3 frames
+limits: {max_iterations: 100, timeout_s: 300}
+output: {root: runs}
