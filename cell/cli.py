@@ -30,3 +30,9 @@ def main() -> None:  # pragma: no cover - console entry point wrapper
 
 
 # Commands are registered below, one import per module, so that the CLI stays a table of contents.
+from .servo import servo_cmd  # noqa: E402
+app.command("servo")(servo_cmd)
+from .replay import replay_cmd  # noqa: E402
+app.command("replay")(replay_cmd)
+from .report import report_cmd  # noqa: E402
+app.command("report")(report_cmd)
