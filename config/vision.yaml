@@ -1,0 +1,63 @@
+# Vision pipeline parameters (section 5.2 of the paper; the paper gives none, so these
+# are the project's choices: see docs/vision.md). Lengths in full-resolution px
+# unless the name says otherwise.
+segmentation:
+  # dark: the plate is darker than its surroundings; bright: lighter; auto: decided
+  # once, from the reference image.
+  polarity: auto
+  # Segmentation (Otsu, labelling, descriptors) runs on the image downscaled by
+  # this factor (area averaging); corners are refined at full resolution.
+  scale: 0.5
+  # Gaussian filter before Otsu, sigma in px of the downscaled image (0 = off).
+  gaussian_sigma_px: 0.8
+  # Blobs smaller than this (full-resolution px^2) are not inspected.
+  min_area_px: 400
+  # At most this many of the largest blobs are described (the rest are specks).
+  max_blobs: 40
+match:
+  # Shape gates that hold in any perspective view of a plate (lines stay straight):
+  min_solidity: 0.95      # area / convex hull area
+  min_quad_fit: 0.95      # min/max of (blob area, area of its 4-vertex polygon fit)
+  min_convexity: 0.80     # hull perimeter / contour perimeter
+  # Gates against the reference blob (wide enough for 35 deg of tilt):
+  rectangularity_tol: 0.35      # |r - r_ref|, r = area / minimum bounding rectangle area
+  circularity_rel_tol: 0.45     # |log((1 + c) / (1 + c_ref))|, c = 2 pi (mu20 + mu02) / A^2 - 1
+  aspect_log_tol: 0.80          # |log(aspect / aspect_ref)| of the minimum bounding rectangle
+  # Without a previous frame, the largest matching blob is the plate unless the
+  # runner-up is at least this fraction of its area ("ambiguous match").
+  ambiguity_area_ratio: 0.6
+  # With a previous frame, candidates are ranked by a cost (centroid shift over the
+  # plate's size plus |log area ratio|); a runner-up within this cost of the best
+  # makes the match ambiguous.
+  tracking_ambiguity_cost: 0.5
+  # Without a previous frame, a blob larger than the winner that passes the reference
+  # gates widened by this factor also makes the match ambiguous (the plate seen
+  # beyond the tolerances must not let a smaller look-alike win).
+  near_match_widen: 2.0
+corners:
+  # Harris (cv2.cornerHarris) in a window around each coarse corner of the matched blob.
+  harris_window_px: 7
+  harris_block_px: 3
+  harris_ksize: 3
+  harris_k: 0.04
+  # Each corner's Harris peak must be positive (a corner, not an edge) and at least
+  # this fraction of the strongest of the four.
+  harris_min_ratio: 0.02
+  # Sub-pixel refinement: the plate's sides are fitted as lines to edge points found
+  # on short intensity profiles across them, and the corners are their intersections.
+  edge_samples: 40          # profiles per side
+  edge_half_px: 3.5         # half-length of a profile
+  edge_margin_px: 4.0       # profiles keep this far from the corners
+  edge_max_residual_px: 0.7 # edge points farther from the fitted line are outliers
+  edge_min_inliers: 0.7     # fraction of good profiles needed near each end of each side
+  max_corner_shift_px: 4.0  # refined corner vs Harris peak
+  # A corner closer than this to the image border is reported, not returned.
+  border_margin_px: 2.0
+order:
+  # First frame: the labelling with the smallest in-plane rotation from the
+  # reference; rotations within this many degrees of each other are a tie, won by
+  # the clockwise (positive on screen) one.
+  tie_deg: 1.0
+  # A reference blob with min bounding rectangle aspect below this is a square
+  # (4 labellings); above, a rectangle (2 labellings, told apart by side lengths).
+  square_max_aspect: 1.3
