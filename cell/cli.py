@@ -36,3 +36,8 @@ from .replay import replay_cmd  # noqa: E402
 app.command("replay")(replay_cmd)
 from .report import report_cmd  # noqa: E402
 app.command("report")(report_cmd)
+from .mock_irc5 import mock_irc5_cmd  # noqa: E402
+
+app.command("mock-irc5")(mock_irc5_cmd)
+from vision.cli_detect import detect_cmd  # noqa: E402
+app.command("detect")(detect_cmd)

@@ -113,6 +113,8 @@ class Controller:
         self.pers = Pers()
         self.executed: list[int] = []   # seqs that moved the robot (a test's ground truth)
         self.answers = 0
+        self.incomplete_seen = 0        # passes that found a file without its END line
+        self.restarts = 0
         self.restart_requested = False
         self.main()
 
@@ -148,6 +150,7 @@ class Controller:
             try:
                 self.poll_once()
             except _Restart:
+                self.restarts += 1
                 self.main()
             except FileNotFoundError:
                 pass  # the PC replaced a file between our looks: read it next pass
@@ -157,6 +160,7 @@ class Controller:
     def handle_file(self, name: str, marker: str, n_values: int, handler) -> None:
         parsed = P.scan(self.path(name).read_text(errors="replace"), marker, n_values)
         if parsed.kind == "incomplete":
+            self.incomplete_seen += 1
             now = self.clock()
             if self.wait_since is None:
                 self.wait_since = now  # still being written: look again next pass
@@ -433,6 +437,15 @@ class MockIRC5:
         conn = replace(self.cfg.connection, host="127.0.0.1", port=self.port, user=self.user,
                        password=self.password, system=None, **overrides)
         return replace(self.cfg, connection=conn)
+
+
+def fast_config(cfg: P.LinkConfig | None = None, *, pc_poll_s: float = 0.001, controller_poll_s: float = 0.002,
+                heartbeat_s: float = 0.05, ack_timeout_s: float = 1.0, resends: int = 2,
+                stale_after_s: float = 0.3, incomplete_timeout_s: float = 0.3) -> P.LinkConfig:
+    """The shipped config with short periods, for tests and hardware-free runs."""
+    cfg = cfg if cfg is not None else P.load_link_config()
+    return replace(cfg, polling=P.Polling(pc_poll_s, controller_poll_s, heartbeat_s),
+                   timeouts=P.Timeouts(ack_timeout_s, resends, stale_after_s, incomplete_timeout_s))
 
 
 # --- SimLink: the emulation in-process, no FTP --------------------------------------------

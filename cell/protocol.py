@@ -41,6 +41,8 @@ END_MARK = "END"
 SEQ_MAX = 8388607
 #: RAPID strings hold at most 80 characters.
 RAPID_STRING_MAX = 80
+#: The reader looks at this many lines at most (a longer file never completes).
+SCAN_MAX_LINES = 64
 
 #: Value lines between the marker and END, in file order.
 CMD_FIELDS = ("seq", "x_mm", "y_mm", "z_mm", "q1", "q2", "q3", "q4", "speed_mm_s")
@@ -255,7 +257,7 @@ def _lines(text: str) -> list[str]:
 
 def scan(text: str, marker: str, n_values: int) -> Parsed:
     """Pass 1 then pass 2 of the RAPID reader: completeness, then marker and numbers."""
-    lines = _lines(text)
+    lines = _lines(text)[:SCAN_MAX_LINES]
     if not lines or lines[-1] != END_MARK:
         return Parsed("incomplete", reason="no end line")
     if len(lines) != n_values + 2:
@@ -347,7 +349,9 @@ def rotation_step_deg(q_a, q_b) -> float:
 def check_target(p_mm, quat, speed_mm_s: float, cur_p_mm, cur_quat, limits: Limits) -> tuple[Status, str] | None:
     """The limits check shared by the PC (before sending) and the controller.
 
-    Returns (status, reason) for the first check the target fails, or None.
+    Returns (status, reason) for the first check the target fails, or None; the
+    reasons are the RAPID module's. The finite check is the PC's own (a file
+    cannot carry a non-finite number: ReadNum refuses it as MALFORMED).
     """
     values = [*p_mm, *quat, speed_mm_s]
     if not all(math.isfinite(v) for v in values):
@@ -360,15 +364,15 @@ def check_target(p_mm, quat, speed_mm_s: float, cur_p_mm, cur_quat, limits: Limi
     x, y, z = p_mm
     if not (limits.x_min <= x <= limits.x_max and limits.y_min <= y <= limits.y_max
             and limits.z_min <= z <= limits.z_max):
-        return Status.OUTSIDE_WORKSPACE, f"target {x:.1f} {y:.1f} {z:.1f} mm outside workspace"
+        return Status.OUTSIDE_WORKSPACE, "target outside workspace"
     step = math.dist(p_mm, cur_p_mm)
     if step > limits.max_step_mm:
-        return Status.STEP_TOO_LARGE, f"step {step:.1f} mm > {limits.max_step_mm:g} mm"
+        return Status.STEP_TOO_LARGE, f"step {step:.1f} mm too large"
     unit = np.asarray(quat, dtype=float) / norm
     turn = rotation_step_deg(unit, cur_quat)
     if turn > limits.max_step_deg:
-        return Status.STEP_TOO_LARGE, f"turn {turn:.1f} deg > {limits.max_step_deg:g} deg"
+        return Status.STEP_TOO_LARGE, f"turn {turn:.1f} deg too large"
     if speed_mm_s > limits.max_speed_mm_s:
-        return Status.SPEED_TOO_HIGH, f"speed {speed_mm_s:g} mm/s > {limits.max_speed_mm_s:g}"
+        return Status.SPEED_TOO_HIGH, f"speed {speed_mm_s:.1f} mm/s too high"
     return None
 
