@@ -656,16 +656,20 @@ def _nuisances(cfg: CellConfig):
     return Nuisances(**{k: (sec.int(k) if k == "jpeg_quality" else sec.num(k, nonneg=True)) for k in cfg.nuisances})
 
 
-def link_settings(cfg: CellConfig, workspace_override: dict | None = None):
+def link_settings(cfg: CellConfig, workspace_override: dict | None = None, timeouts: dict | None = None):
+    """The link's settings (config/irc5.yaml or the cell's ``irc5``), with the simulated cell's overrides."""
     from .protocol import load_link_config
 
     lc = load_link_config(cfg.irc5_path)
     if workspace_override:
         lc = replace(lc, limits=replace(lc.limits, **workspace_override))
+    if timeouts:
+        lc = replace(lc, timeouts=replace(lc.timeouts, **timeouts))
     return lc
 
 
-def simulated_world(cfg: CellConfig, stack: ExitStack, faults=None, link_overrides: dict | None = None) -> World:
+def simulated_world(cfg: CellConfig, stack: ExitStack, faults=None, timeouts: dict | None = None) -> World:
+    """``faults`` (mock_irc5.Faults) and ``timeouts`` (protocol.Timeouts fields) are for fault drills."""
     """The built-in cell: mock IRC5 in-process (real FTP on 127.0.0.1), rendered frames, real vision."""
     from vision.render import render_plate
     from vision.sources import SimulatedCamera
@@ -677,7 +681,7 @@ def simulated_world(cfg: CellConfig, stack: ExitStack, faults=None, link_overrid
     detector = _detector(cfg, reference)
     mock, link = stack.enter_context(mock_cell(
         q0_deg=tuple(cfg.experiment.q0_deg), speedup=cfg.speedup, faults=faults or Faults(),
-        cfg=link_settings(cfg, cfg.workspace_override), **(link_overrides or {})))
+        cfg=link_settings(cfg, cfg.workspace_override, timeouts)))
     f_T_c = cfg.robot.f_T_c
     frames = iter(range(1 << 62))
     gone = cfg.remove_plate_at_frame

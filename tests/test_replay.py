@@ -1,0 +1,59 @@
+"""`cell replay` on run folders written by a real servo run on the built-in cell."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+
+import cv2
+import numpy as np
+import pytest
+
+from cell.replay import replay
+from cell.runlog import read_run
+from test_servo import CELL, killed_run, quiet
+
+from cell.servo import load_cell_config, servo
+
+
+@pytest.fixture(scope="module")
+def fresh_run(tmp_path_factory):
+    _, path = servo(load_cell_config(scenario="test6"), out_root=tmp_path_factory.mktemp("runs"), console=quiet())
+    return path
+
+
+def test_fresh_run_replays_without_differences(fresh_run):
+    p = subprocess.run([*CELL, "replay", str(fresh_run)], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stdout + p.stderr
+    assert "no differences" in p.stdout
+    res = replay(fresh_run)
+    assert res.iterations == len(read_run(fresh_run).events) and not res.differences
+
+
+def test_altered_frames_are_reported_with_exit_1(fresh_run, tmp_path):
+    copy = tmp_path / "altered"
+    shutil.copytree(fresh_run, copy)
+    k_blur, k_gone = 12, 25
+    img = cv2.imread(str(copy / f"frames/{k_blur:06d}.png"))
+    cv2.imwrite(str(copy / f"frames/{k_blur:06d}.png"), cv2.GaussianBlur(img, (0, 0), 2.5))
+    img = cv2.imread(str(copy / f"frames/{k_gone:06d}.png"))
+    cv2.imwrite(str(copy / f"frames/{k_gone:06d}.png"), np.full_like(img, int(np.median(img))))
+    res = replay(copy)
+    where = {(d.k, d.what) for d in res.differences}
+    assert (k_blur, "corners") in where and (k_blur, "twist") in where
+    assert (k_gone, "detection") in where
+    assert all(d.k in (k_blur, k_gone) or d.what == "twist" for d in res.differences)
+    p = subprocess.run([*CELL, "replay", str(copy)], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 1
+    assert f"iteration {k_blur}: corners differ" in p.stdout and f"iteration {k_gone}: detection differ" in p.stdout
+
+
+def test_a_killed_run_replays(tmp_path):
+    folder = killed_run(tmp_path)
+    res = replay(folder)
+    assert res.interrupted and res.iterations >= 4 and not res.differences
+
+
+def test_not_a_run_folder_exits_2(tmp_path):
+    p = subprocess.run([*CELL, "replay", str(tmp_path)], capture_output=True, text=True, timeout=60)
+    assert p.returncode == 2 and "not a run folder" in p.stderr

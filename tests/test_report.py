@@ -1,0 +1,43 @@
+"""`cell report`: the figures (as Figures 16-18) and the page, for finished and killed runs."""
+
+from __future__ import annotations
+
+import re
+import subprocess
+
+import cv2
+import pytest
+
+from cell.report import FIG_H_PX, FIG_W_PX, FIGURES, make_report
+from cell.servo import load_cell_config, servo
+from test_servo import CELL, killed_run, quiet
+
+
+def check_report(page):
+    html = page.read_text()
+    shown = set(re.findall(r'<img src="([^"]+)"', html))
+    assert shown == {f"{n}.png" for n in FIGURES}
+    for name in shown:
+        img = cv2.imread(str(page.parent / name))
+        assert img is not None and img.shape == (FIG_H_PX, FIG_W_PX, 3), name
+        assert img.std() > 5  # drawn, not blank
+    return html
+
+
+@pytest.fixture(scope="module")
+def finished_run(tmp_path_factory):
+    _, path = servo(load_cell_config(), out_root=tmp_path_factory.mktemp("runs"), console=quiet())
+    return path
+
+
+def test_report_of_a_finished_run(finished_run):
+    p = subprocess.run([*CELL, "report", str(finished_run)], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+    html = check_report(finished_run / "report" / "index.html")
+    assert "converged (exit code 0)" in html and "iterations_to_converge" in html
+
+
+def test_report_of_a_killed_run(tmp_path):
+    page = make_report(killed_run(tmp_path), tmp_path / "rep")
+    html = check_report(page)
+    assert "INTERRUPTED" in html

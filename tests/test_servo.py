@@ -1,0 +1,211 @@
+"""The servo loop on the built-in simulated cell: real mock IRC5 over FTP on 127.0.0.1,
+rendered frames, the real vision pipeline, the real SMC. Convergence, and every stop
+reason leaving a complete, readable run folder and the right exit code."""
+
+from __future__ import annotations
+
+import io
+import os
+import signal
+import subprocess
+import sys
+import time
+from contextlib import ExitStack
+from dataclasses import replace
+from functools import partial
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from rich.console import Console
+
+from cell.config import CONFIG_DIR, ConfigError
+from cell.geometry import inv_T, pose_from_xyz_rpy
+from cell.mock_irc5 import Faults
+from cell.runlog import read_run
+from cell.servo import (EXIT_CODES, depths_from_plane, experiment_geometry, load_cell_config, servo,
+                        settle_iteration, simulated_world)
+
+CELL = [str(Path(sys.executable).with_name("cell"))]  # the installed console script
+
+
+def quiet():
+    return Console(file=io.StringIO(), width=120)
+
+
+def run(cfg, tmp_path, **world_kw):
+    factory = partial(simulated_world, **world_kw) if world_kw else simulated_world
+    outcome, path = servo(cfg, out_root=tmp_path, console=quiet(),
+                          world_factory=lambda c, stack: factory(c, stack))
+    return outcome, read_run(path)
+
+
+def assert_complete(run_, reason):
+    """A stopped run: stop document with the reason, every event line whole, numbered in order."""
+    assert run_.stop is not None and run_.stop["reason"] == reason
+    assert run_.stop["exit_code"] == EXIT_CODES[reason]
+    assert not run_.truncated_tail
+    assert [e["k"] for e in run_.events] == list(range(len(run_.events)))
+    assert run_.stop["n_events"] == len(run_.events)
+    for e in run_.events:
+        assert (run_.path / e["frame"]).is_file()
+
+
+# --- the pure parts ----------------------------------------------------------------------
+
+def test_depth_from_plane_equals_the_true_corner_depths():
+    cfg = load_cell_config()
+    b_T_o, _, _ = experiment_geometry(cfg)
+    b_T_c = b_T_o @ pose_from_xyz_rpy([0.03, -0.02, -0.45], np.radians([8, -12, 30]))
+    c_T_o = inv_T(b_T_c) @ b_T_o
+    uv = cfg.plate.features_px(cfg.camera, c_T_o).reshape(4, 2)
+    np.testing.assert_allclose(depths_from_plane(cfg.camera, uv, b_T_c, b_T_o), cfg.plate.depths_m(c_T_o),
+                               rtol=1e-12)
+    with pytest.raises(ValueError, match="does not meet"):
+        depths_from_plane(cfg.camera, uv, b_T_c @ pose_from_xyz_rpy([0, 0, 0], [np.pi, 0, 0]), b_T_o)
+
+
+def test_settle_iteration():
+    assert settle_iteration([9, 0.5, 2, 0.9, 0.2, 0.1], 1.0) == 3
+    assert settle_iteration([9, 0.5, 2], 1.0) is None
+
+
+def test_config_errors_name_file_field_and_value(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    data = yaml.safe_load((CONFIG_DIR / "cell.yaml").read_text())
+    data["controller"] = {"kind": "smc", "kp": 0.5, "kq": 1}
+    bad.write_text(yaml.safe_dump(data))
+    with pytest.raises(ConfigError, match=r"bad.yaml: field 'controller.kq' = 1: unknown field"):
+        load_cell_config(bad)
+    data["controller"] = {"kind": "fuzzy"}
+    bad.write_text(yaml.safe_dump(data))
+    with pytest.raises(ConfigError, match="controller.kind"):
+        load_cell_config(bad)
+    with pytest.raises(ConfigError, match="scenario"):
+        load_cell_config(scenario="test1")  # a simulation scenario has no robot joints
+
+
+def test_bad_config_exits_2_and_writes_nothing(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("world: simulated\nplate: {width_m: -1, height_m: 0.03}\n")
+    out = tmp_path / "runs"
+    p = subprocess.run([*CELL, "servo", "--config", str(bad), "--out", str(out)], capture_output=True, text=True,
+                       timeout=60)
+    assert p.returncode == 2
+    assert "plate.width_m" in p.stderr and "-1" in p.stderr
+    assert not out.exists()
+
+
+# --- convergence ---------------------------------------------------------------------------
+
+@pytest.mark.parametrize("scenario", ["test5", "test6"])
+def test_converges_from_the_papers_views(tmp_path, scenario):
+    cfg = load_cell_config(scenario=scenario)
+    outcome, r = run(cfg, tmp_path)
+    assert outcome.reason == "converged", outcome.message
+    assert_complete(r, "converged")
+    s = r.stop["summary"]
+    assert s["iterations_to_converge"] is not None and s["iterations_to_converge"] <= 60
+    assert s["all_features_in_view"] and s["min_border_px"] > 0
+    assert s["final_error_px"] < cfg.servo.threshold_px
+    # the robot really got there: the last acknowledged pose sees the reference view
+    b_T_o = np.asarray(r.start["b_T_o"])
+    last = r.events[-1]
+    f = cfg.plate.features_px(cfg.camera, inv_T(np.asarray(last["pose"]["b_T_f"]) @ cfg.robot.f_T_c) @ b_T_o)
+    assert np.linalg.norm(np.sort(f) - np.sort(np.asarray(r.start["fd_px"]))) < 2.0
+    # every command was acknowledged before the next frame, and its pose is the next frame's
+    for a, b in zip(r.events, r.events[1:]):
+        assert a["sent"] and a["ack"]["seq"] == b["pose"]["seq"]
+        np.testing.assert_array_equal(a["ack"]["b_T_f"], b["pose"]["b_T_f"])
+    assert s["software_ms_median"] is not None
+
+
+def test_cli_prints_the_run_folder_and_exits_0(tmp_path):
+    p = subprocess.run([*CELL, "servo", "--out", str(tmp_path)], capture_output=True, text=True, timeout=120,
+                       env={**os.environ, "COLUMNS": "150"})
+    assert p.returncode == 0, p.stdout + p.stderr
+    folders = list(tmp_path.iterdir())
+    assert len(folders) == 1 and str(folders[0]) in p.stdout.replace("\n", "")
+    assert "converged" in p.stdout and "software ms" in p.stdout
+
+
+# --- stop reasons ----------------------------------------------------------------------------
+
+def test_features_lost_mid_run_stops_before_the_next_command(tmp_path):
+    cfg = replace(load_cell_config(), remove_plate_at_frame=6)
+    outcome, r = run(cfg, tmp_path)
+    assert outcome.exit_code == EXIT_CODES["features_lost"] == 4
+    assert_complete(r, "features_lost")
+    assert len(r.events) == 7 and r.events[-1]["state"] == "features_lost"
+    assert r.events[-1]["detection"]["corners_px"] is None and not r.events[-1]["sent"]
+    assert r.stop["summary"]["commands_sent"] == 6
+
+
+def test_silent_controller_stops_with_exit_6(tmp_path):
+    cfg = load_cell_config()
+    outcome, r = run(cfg, tmp_path, faults=Faults(freeze_state_at=4), timeouts={"ack_timeout_s": 0.3, "resends": 0})
+    assert outcome.exit_code == EXIT_CODES["controller_silent"] == 6, outcome.message
+    assert_complete(r, "controller_silent")
+    last = r.events[-1]
+    assert last["error"]["kind"] == "LinkTimeout" and not last["sent"] and "ack" not in last
+    assert len(r.events) == 4  # 3 acknowledged, the 4th never was; nothing after it
+    assert "stop command failed" in r.stop["summary"].get("stop_command", "")
+
+
+def test_refused_target_is_never_sent(tmp_path):
+    cfg = replace(load_cell_config(), workspace_override={"z_min": 650.0})  # the plate is below this floor
+    outcome, r = run(cfg, tmp_path)
+    assert outcome.exit_code == EXIT_CODES["command_refused"] == 5, outcome.message
+    assert_complete(r, "command_refused")
+    last = r.events[-1]
+    assert last["error"]["kind"] == "CommandRefused" and "before sending" in last["error"]["message"]
+    assert last["b_T_f_target"][2][3] * 1000 < 650.0
+    assert all(e["b_T_f_target"][2][3] * 1000 >= 650.0 for e in r.events[:-1])
+    assert r.stop["summary"]["commands_sent"] == len(r.events) - 1
+
+
+def _slow_config(tmp_path, speedup=1.0, **sim):
+    data = yaml.safe_load((CONFIG_DIR / "cell.yaml").read_text())
+    data["simulation"].update(speedup=speedup, **sim)
+    path = tmp_path / "slow.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+def _start_and_wait(tmp_path, n_events):
+    out = tmp_path / "runs"
+    proc = subprocess.Popen([*CELL, "servo", "--config", str(_slow_config(tmp_path)), "--out", str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:
+        logs = list(out.glob("*/events.jsonl"))
+        if logs and logs[0].read_bytes().count(b"\n") >= n_events:
+            return proc, logs[0].parent
+        time.sleep(0.02)
+    proc.kill()
+    pytest.fail("the run did not start")
+
+
+def test_ctrl_c_stops_the_run_and_exits_130(tmp_path):
+    proc, folder = _start_and_wait(tmp_path, 3)
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, out + err
+    r = read_run(folder)
+    assert_complete(r, "interrupted")
+    assert 3 <= len(r.events) < 40
+    assert "interrupted" in out
+
+
+def killed_run(tmp_path):
+    """A run folder whose process was killed (SIGKILL) mid-run: no stop document."""
+    proc, folder = _start_and_wait(tmp_path, 4)
+    proc.kill()
+    proc.communicate(timeout=30)
+    return folder
+
+
+def test_killed_run_is_readable(tmp_path):
+    r = read_run(killed_run(tmp_path))
+    assert r.interrupted and len(r.events) >= 4
