@@ -39,3 +39,5 @@ app.command("report")(report_cmd)
 from .mock_irc5 import mock_irc5_cmd  # noqa: E402
 
 app.command("mock-irc5")(mock_irc5_cmd)
+from vision.cli_detect import detect_cmd  # noqa: E402
+app.command("detect")(detect_cmd)

@@ -413,7 +413,7 @@ def _line_intersections(lines: np.ndarray) -> np.ndarray | None:
 def refine_corners(grey: np.ndarray, corners_px: np.ndarray, dark: bool, p: PipelineParams,
                    passes: int = 2) -> np.ndarray | None:
     """Sub-pixel corners: fit each side of the quadrilateral (clockwise, (4, 2) px) as a
-    line through the 50 % crossings of intensity profiles across it, and intersect.
+    line through the edge points of intensity profiles across it, and intersect.
 
     Profiles are sampled bilinearly at full resolution, keep ``edge_margin_px`` away
     from the corners (where blur rounds the plate), and must cross from plate to
@@ -471,9 +471,9 @@ def bilinear(img: np.ndarray, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray,
 
 
 def _crossings(prof: np.ndarray, d: np.ndarray, dark: bool) -> tuple[np.ndarray, np.ndarray]:
-    """For profiles (..., n, m): the offset (along d) of each profile's 50 % crossing
-    nearest its centre, and whether it is a good edge (plate-to-background contrast
-    with the right sign, at least half the side's median contrast)."""
+    """For profiles (..., n, m): the offset (along d) of each profile's edge, and whether
+    it is a good edge (plate-to-background contrast with the right sign, at least half
+    the side's median contrast, a 50 % crossing inside the profile)."""
     m = prof.shape[-1]
     inside = prof[..., :2].mean(axis=-1)
     outside = prof[..., -2:].mean(axis=-1)
@@ -489,11 +489,15 @@ def _crossings(prof: np.ndarray, d: np.ndarray, dark: bool) -> tuple[np.ndarray,
     dist = np.where(cross, np.abs(np.arange(m - 1) - centre), np.inf)
     j = np.argmin(dist, axis=-1)
     ok &= np.isfinite(np.take_along_axis(dist, j[..., None], axis=-1)[..., 0])
-    s0 = np.take_along_axis(s, j[..., None], axis=-1)[..., 0]
-    s1 = np.take_along_axis(s, j[..., None] + 1, axis=-1)[..., 0]
-    den = s1 - s0
-    frac = np.where(den != 0, -s0 / np.where(den != 0, den, 1.0), 0.5)
-    return d[j] + frac * (d[1] - d[0]), ok
+    # The edge position from the area under the normalised profile (the plate's share
+    # of each sample): unbiased for a box-sampled (anti-aliased) and symmetrically
+    # blurred edge, where the 50 % crossing of interpolated samples is off by up to
+    # 0.1 px depending on the edge's sub-pixel phase.
+    span = np.where(np.abs(outside - inside) > 1e-6, outside - inside, 1.0)
+    share = (outside[..., None] - prof) / span[..., None]
+    step = d[1] - d[0]
+    area = step * (share.sum(axis=-1) - 0.5 * (share[..., 0] + share[..., -1]))
+    return d[0] + area, ok
 
 
 def _fit_lines(pts: np.ndarray, ok: np.ndarray, max_res: float) -> tuple[np.ndarray | None, np.ndarray]:

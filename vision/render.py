@@ -184,7 +184,10 @@ def clip_near(c_P_m: np.ndarray, z_near_m: float = 1e-3) -> np.ndarray:
 
 def plate_polygon_px(camera: Camera, plate: Plate, c_T_o: np.ndarray) -> np.ndarray:
     """The plate's outline on the image plane (N, 2) px (N = 4 unless it crosses the near plane)."""
-    P = clip_near(plate.corners_in_camera(np.asarray(c_T_o, dtype=float)))
+    c_T_o = np.asarray(c_T_o, dtype=float)
+    if c_T_o.shape != (4, 4) or not np.all(np.isfinite(c_T_o)):
+        raise ValueError(f"c_T_o must be a finite 4x4 transform, got {c_T_o.shape} {c_T_o.tolist()}")
+    P = clip_near(plate.corners_in_camera(c_T_o))
     if len(P) < 3:
         return np.zeros((0, 2))
     return camera.project(P)

@@ -1,0 +1,322 @@
+"""The vision pipeline on rendered images: accuracy, robustness, failure reasons, corner order."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from cell.camera import load_camera
+from cell.config import ConfigError
+from cell.geometry import inv_T, make_T, pose_from_xyz_rpy
+from vision import pipeline as vp
+from vision.pipeline import Detector, ReferenceImageError, load_params
+from vision.render import Appearance, Nuisances, Shape2D, render_plate
+
+from vision_scenes import (PLATE, RECTANGLE, REFERENCE_POSE, SQUARE, corner_errors_px, reference_image,
+                           rendered)
+
+SIM, WEBCAM = load_camera("sim"), load_camera("webcam")
+
+
+@pytest.fixture(scope="module")
+def params():
+    return load_params()
+
+
+@pytest.fixture(scope="module")
+def detectors(params):
+    return {(c, b): Detector.from_reference(reference_image(c, b), params)
+            for c in ("sim", "webcam") for b in (False, True)}
+
+
+@pytest.fixture(scope="module")
+def results(detectors):
+    out = []
+    for scene, image in rendered():
+        det = detectors[(scene.camera, scene.bright)]
+        det.reset()
+        out.append((scene, det.detect(image)))
+    return out
+
+
+# ----------------------------------------------------------------------------- the test set
+
+def test_visible_plates_found_accurately_and_no_distractor_ever(results):
+    pos = [(s, d) for s, d in results if s.expect_found]
+    assert len(pos) >= 150
+    errs, found, wrong = [], 0, []
+    for s, d in pos:
+        if d.found:
+            e = corner_errors_px(d.corners_px, s.truth_px)
+            if e.max() > 2.0:
+                wrong.append((s.name, float(e.max())))
+            else:
+                found += 1
+                errs.extend(e)
+    assert wrong == [], f"returned corners that are not the plate's: {wrong}"
+    assert found / len(pos) >= 0.97, [(s.name, d.reason) for s, d in pos if not d.found]
+    errs = np.array(errs)
+    assert np.median(errs) <= 0.25
+    assert np.percentile(errs, 95) <= 0.6
+
+
+def test_every_nuisance_family_and_both_cameras_are_covered(results):
+    kinds = {(s.camera, s.kind) for s, _ in results}
+    for cam in ("sim", "webcam"):
+        for k in ("clean", "noise", "blur", "jpeg", "gradient", "texture", "distractors", "mixed", "cutoff", "occluded"):
+            assert (cam, k) in kinds
+    shapes = {sh.kind for s, _ in results for sh in s.nuisances.distractors if s.expect_found}
+    assert shapes == {"disc", "bar", "L", "square"}
+    assert any(s.bright for s, _ in results) and any(not s.bright for s, _ in results)
+
+
+def test_cut_off_and_hidden_plates_are_reported_not_found(results):
+    neg = [(s, d) for s, d in results if not s.expect_found]
+    assert len(neg) >= 30
+    assert [s.name for s, d in neg if d.found] == []
+    cut = [d.reason for s, d in neg if s.kind == "cutoff"]
+    assert sum(r == vp.ON_BORDER for r in cut) >= 0.75 * len(cut)
+
+
+def test_tests_1_to_4_rendered_and_detected_agree_with_projection(params):
+    """Table 3 poses (planar PnP of its corners) rendered by the simulated camera."""
+    table3 = {
+        1: ([(322, 492), (322, 592), (222, 592), (222, 492)], [(712, 312), (712, 712), (312, 712), (312, 312)]),
+        2: ([(453, 293), (731, 453), (571, 731), (293, 571)], [(672, 352), (672, 672), (352, 672), (352, 352)]),
+        3: ([(281, 775), (348, 859), (262, 937), (194, 850)], [(712, 312), (712, 712), (312, 712), (312, 312)]),
+        4: ([(779, 49), (846, 118), (777, 173), (709, 102)], [(712, 312), (712, 712), (312, 712), (312, 312)]),
+    }
+    errs = []
+    for test, (initial, desired) in table3.items():
+        T_i, T_d = pnp_pose(initial), pnp_pose(desired)
+        det = Detector.from_reference(render_plate(SIM, SQUARE, T_d), params)
+        assert np.abs(det.reference_corners_px - np.array(desired)).max() < 1.0
+        for T in (T_i, T_d):
+            d = det.detect(render_plate(SIM, SQUARE, T, Nuisances(noise_sigma=2.0), np.random.default_rng(test)))
+            assert d.found, (test, d.reason)
+            errs.extend(corner_errors_px(d.corners_px, SQUARE.features_px(SIM, T).reshape(4, 2)))
+        # Seeded with Table 3's initial labelling, the detector keeps the physical correspondence.
+        det.track_from(np.array(initial, float))
+        d = det.detect(render_plate(SIM, SQUARE, T_i))
+        assert np.abs(d.corners_px - np.array(initial)).max() < 1.5
+    assert np.median(errs) <= 0.25 and max(errs) <= 0.6
+
+
+def pnp_pose(uv_px) -> np.ndarray:
+    ok, rvec, tvec = cv2.solvePnP(SQUARE.corners_o(), np.array(uv_px, float), SIM.K, None,
+                                  flags=cv2.SOLVEPNP_SQPNP)
+    assert ok
+    return make_T(cv2.Rodrigues(rvec)[0], tvec.ravel())
+
+
+# ----------------------------------------------------------------------------- failure reasons
+
+def sim_detector(params, bright=False) -> Detector:
+    return Detector.from_reference(reference_image("sim", bright), params)
+
+
+def plate_pose(z=0.5, roll_deg=0.0, x=0.0, y=0.0, tilt_deg=0.0) -> np.ndarray:
+    return pose_from_xyz_rpy([x, y, z], np.deg2rad([tilt_deg, 0.0, roll_deg]))
+
+
+def test_reason_no_blob(params):
+    blank = np.full((1024, 1024, 3), 200, np.uint8)
+    d = sim_detector(params).detect(blank)
+    assert not d.found and d.reason == vp.NO_BLOB and d.corners_px is None
+
+
+def test_reason_no_match_for_disc_bar_and_L_alone(params):
+    det = sim_detector(params)
+    far = pose_from_xyz_rpy([0, 0, -1.0], [0, 0, 0])  # plate behind the camera: not drawn
+    for shape in (Shape2D("disc", (500, 500), 150), Shape2D("bar", (500, 500), 300, 20, 4.0),
+                  Shape2D("L", (500, 500), 200, 10, 3.0)):
+        img = render_plate(SIM, SQUARE, far, Nuisances(distractors=(shape,)))
+        d = det.detect(img)
+        assert d.reason == vp.NO_MATCH, shape.kind
+
+
+def test_reason_ambiguous_for_two_equal_plates_and_none_when_one_is_much_smaller(params):
+    det = sim_detector(params)
+    T = plate_pose(0.5, x=-0.1)
+    c = SQUARE.features_px(SIM, T).reshape(4, 2).mean(axis=0)
+    twin = Shape2D("square", (float(c[0]) + 400, float(c[1])), 160.0, 0.0)
+    d = det.detect(render_plate(SIM, SQUARE, T, Nuisances(distractors=(twin,))))
+    assert d.reason == vp.AMBIGUOUS
+    small = Shape2D("square", (float(c[0]) + 400, float(c[1])), 60.0, 10.0)
+    det.reset()
+    d = det.detect(render_plate(SIM, SQUARE, T, Nuisances(distractors=(small,))))
+    assert d.found and corner_errors_px(d.corners_px, SQUARE.features_px(SIM, T).reshape(4, 2)).max() < 0.3
+
+
+def test_tracking_resolves_a_twin_that_appears_later(params):
+    det = sim_detector(params)
+    T = plate_pose(0.5, x=-0.1)
+    assert det.detect(render_plate(SIM, SQUARE, T)).found
+    c = SQUARE.features_px(SIM, T).reshape(4, 2).mean(axis=0)
+    twin = Shape2D("square", (float(c[0]) + 400, float(c[1])), 160.0, 0.0)
+    d = det.detect(render_plate(SIM, SQUARE, T, Nuisances(distractors=(twin,))))
+    assert d.found and corner_errors_px(d.corners_px, SQUARE.features_px(SIM, T).reshape(4, 2)).max() < 0.3
+
+
+def test_reason_corner_on_border(params):
+    det = sim_detector(params)
+    # A corner 30 px outside the image: the blob touches the border.
+    T = plate_pose(0.5, x=(1000 - 512) / 800 * 0.5, roll_deg=30)
+    uv = SQUARE.features_px(SIM, T).reshape(4, 2)
+    assert uv[:, 0].max() > 1024
+    assert det.detect(render_plate(SIM, SQUARE, T)).reason == vp.ON_BORDER
+    # A corner inside the image but within border_margin_px of it.
+    T = plate_pose(0.5)
+    uv = SQUARE.features_px(SIM, T).reshape(4, 2)
+    shift = (1024 - 1 - params.border_margin_px / 2 - uv[:, 0].max()) * 0.5 / 800
+    T = plate_pose(0.5, x=shift)
+    assert 1023 - params.border_margin_px < SQUARE.features_px(SIM, T).reshape(4, 2)[:, 0].max() < 1023.5
+    det.reset()
+    assert det.detect(render_plate(SIM, SQUARE, T)).reason == vp.ON_BORDER
+
+
+def test_reason_fewer_than_4_corners_for_rounded_corners(params):
+    det = sim_detector(params)
+    # A rounded square passes the shape gates, but its corners are not where its sides meet.
+    r, s = 25.0, 160.0
+    a = np.linspace(0, np.pi / 2, 12)
+    arcs = []
+    for k, (cx, cy) in enumerate([(s / 2 - r, s / 2 - r), (-s / 2 + r, s / 2 - r), (-s / 2 + r, -s / 2 + r),
+                                  (s / 2 - r, -s / 2 + r)]):
+        th = a + k * np.pi / 2
+        arcs.append(np.stack([cx + r * np.cos(th), cy + r * np.sin(th)], axis=1))
+    poly = np.concatenate(arcs) + [512.3, 500.7]
+    from vision.render import coverage
+    cov = coverage([poly], 1024, 1024)[:, :, None]
+    img = np.uint8(200 - 160 * cov + 0.5).repeat(3, axis=2)
+    d = det.detect(img)
+    assert d.reason == vp.FEW_CORNERS, d.reason
+
+
+def test_bad_image_is_a_reason_not_an_exception(params):
+    det = sim_detector(params)
+    assert det.detect(np.zeros((0, 0, 3), np.uint8)).reason == vp.BAD_IMAGE
+    assert det.detect(np.zeros((10, 10, 3), np.float32)).reason == vp.BAD_IMAGE
+
+
+def test_reference_without_a_plate_is_a_clear_error_at_start_up(params, tmp_path):
+    blank = np.full((576, 1024, 3), 128, np.uint8)
+    with pytest.raises(ReferenceImageError, match="no plate found in the reference image"):
+        Detector.from_reference(blank, params)
+    disc = render_plate(WEBCAM, RECTANGLE, pose_from_xyz_rpy([0, 0, -1], [0, 0, 0]),
+                        Nuisances(distractors=(Shape2D("disc", (500, 300), 200),)))
+    with pytest.raises(ReferenceImageError, match="no convex four-sided blob"):
+        Detector.from_reference(disc, params)
+    with pytest.raises(ReferenceImageError, match="cannot read"):
+        Detector.from_reference_file(tmp_path / "missing.png", params)
+    cut = render_plate(WEBCAM, RECTANGLE, pose_from_xyz_rpy([0.05, 0, 0.2074], [0, 0, 0]))
+    with pytest.raises(ReferenceImageError):
+        Detector.from_reference(cut, params)
+
+
+# ----------------------------------------------------------------------------- corner order
+
+@pytest.mark.parametrize("cam_name", ["sim", "webcam"])
+def test_reference_labelling_is_table_order(params, cam_name):
+    cam, plate = load_camera(cam_name), PLATE[cam_name]
+    det = Detector.from_reference(reference_image(cam_name), params)
+    truth = plate.features_px(cam, REFERENCE_POSE[cam_name]).reshape(4, 2)
+    assert np.abs(det.reference_corners_px - truth).max() < 0.05
+    assert det.reference.is_square == (cam_name == "sim")
+
+
+def labelled_shift(found: np.ndarray, truth: np.ndarray) -> int:
+    """k such that found[i] is truth[(i + k) % 4]."""
+    return min(range(4), key=lambda k: float(np.sum((found - np.roll(truth, -k, axis=0)) ** 2)))
+
+
+@pytest.mark.parametrize("roll_deg,expected_shift", [(20, 0), (-40, 0), (70, 3), (-70, 1), (170, 2)])
+def test_first_frame_square_takes_the_smallest_rotation(params, roll_deg, expected_shift):
+    det = sim_detector(params)
+    T = plate_pose(0.45, roll_deg=roll_deg, tilt_deg=15)
+    d = det.detect(render_plate(SIM, SQUARE, T))
+    truth = SQUARE.features_px(SIM, T).reshape(4, 2)
+    assert labelled_shift(d.corners_px, truth) == expected_shift
+    assert abs(vp.rotation_deg(d.corners_px, det.reference_corners_px)) <= 45 + params.tie_deg
+
+
+@pytest.mark.parametrize("roll_deg,expected_shift", [(30, 0), (80, 0), (100, 2), (-100, 2), (-80, 0)])
+def test_first_frame_rectangle_has_two_labellings(params, roll_deg, expected_shift):
+    det = Detector.from_reference(reference_image("webcam"), params)
+    T = pose_from_xyz_rpy([0, 0, 0.6], np.deg2rad([0, 10, roll_deg]))
+    d = det.detect(render_plate(WEBCAM, RECTANGLE, T))
+    assert d.found, d.reason
+    assert labelled_shift(d.corners_px, RECTANGLE.features_px(WEBCAM, T).reshape(4, 2)) == expected_shift
+
+
+def test_square_tie_goes_to_the_clockwise_rotation():
+    ref = np.array([[1.0, -1.0], [1.0, 1.0], [-1.0, 1.0], [-1.0, -1.0]]) * 100 + 500
+    R = lambda a: np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+    quad = (ref - 500) @ R(np.deg2rad(45)).T + 500   # exactly between two labellings
+    out = vp.order_first(quad, ref, True, tie_deg=1.0)
+    assert vp.rotation_deg(out, ref) == pytest.approx(45.0, abs=1e-6)
+
+
+def test_tracking_keeps_the_physical_order_through_a_quarter_turn_and_reset_forgets(params):
+    det = Detector.from_reference(reference_image("webcam"), params)
+    for roll in range(0, 181, 12):
+        T = pose_from_xyz_rpy([0.01, 0, 0.55], np.deg2rad([5, 0, roll]))
+        d = det.detect(render_plate(WEBCAM, RECTANGLE, T, Nuisances(noise_sigma=2), np.random.default_rng(roll)))
+        assert d.found, (roll, d.reason)
+        assert labelled_shift(d.corners_px, RECTANGLE.features_px(WEBCAM, T).reshape(4, 2)) == 0, roll
+    det.reset()
+    d = det.detect(render_plate(WEBCAM, RECTANGLE, T))
+    assert labelled_shift(d.corners_px, RECTANGLE.features_px(WEBCAM, T).reshape(4, 2)) == 2
+
+
+def test_a_failed_frame_keeps_the_correspondence(params):
+    det = sim_detector(params)
+    T = plate_pose(0.5, roll_deg=40)
+    assert det.detect(render_plate(SIM, SQUARE, T)).found
+    assert not det.detect(np.full((1024, 1024, 3), 200, np.uint8)).found
+    T2 = plate_pose(0.5, roll_deg=55)   # the first-frame rule would relabel at 45 deg
+    d = det.detect(render_plate(SIM, SQUARE, T2))
+    assert labelled_shift(d.corners_px, SQUARE.features_px(SIM, T2).reshape(4, 2)) == 0
+
+
+# ----------------------------------------------------------------------------- details
+
+def test_detection_reports_descriptors_and_stage_timings(params):
+    det = sim_detector(params)
+    d = det.detect(reference_image("sim"))
+    assert d.rectangularity == pytest.approx(1.0, abs=0.01)
+    assert d.circularity == pytest.approx(np.pi / 3 - 1, abs=0.005)   # the paper's moment form
+    assert set(d.stage_ms) == set(vp.STAGES)
+    assert d.ms >= sum(d.stage_ms.values()) * 0.9
+    assert d.blob_px is not None and d.blob_px.shape[1] == 2
+
+
+def test_circularity_definition():
+    a = np.linspace(0, 2 * np.pi, 400, endpoint=False)
+    disc = np.int32(np.stack([500 + 200 * np.cos(a), 500 + 200 * np.sin(a)], axis=1))
+    square = np.int32([[100, 100], [500, 100], [500, 500], [100, 500]])
+    assert vp.describe(disc, (1000, 1000)).circularity == pytest.approx(0.0, abs=0.002)
+    assert vp.describe(square, (1000, 1000)).circularity == pytest.approx(np.pi / 3 - 1, abs=1e-9)
+
+
+def test_bright_plate_polarity_is_decided_by_the_reference(detectors):
+    assert detectors[("sim", True)].reference.polarity == "bright"
+    assert detectors[("sim", False)].reference.polarity == "dark"
+
+
+def test_config_errors_name_file_field_and_value(tmp_path):
+    p = tmp_path / "v.yaml"
+    p.write_text("segmentation: {scale: 0}\n")
+    with pytest.raises(ConfigError, match=r"v.yaml: field 'segmentation.scale' = 0.0: must be > 0"):
+        load_params(p)
+    p.write_text("match: {min_solidty: 0.9}\n")
+    with pytest.raises(ConfigError, match=r"match.min_solidty.*unknown field"):
+        load_params(p)
+    p.write_text("corners: {harris_ksize: 4}\n")
+    with pytest.raises(ConfigError, match="must be odd"):
+        load_params(p)
+    p.write_text("segmentation: {polarity: grey}\n")
+    with pytest.raises(ConfigError, match="polarity"):
+        load_params(p)
+    assert load_params() == load_params(None)
