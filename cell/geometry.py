@@ -36,12 +36,13 @@ def se3_exp(V: np.ndarray, dt_s: float) -> np.ndarray:
     w = np.asarray(V[3:], dtype=float) * dt_s
     th = float(np.linalg.norm(w))
     W = skew(w)
-    if th < 1e-9:
-        Vm = np.eye(3) + 0.5 * W
-        R = np.eye(3) + W
+    W2 = W @ W
+    if th < 1e-4:  # series: the closed forms cancel catastrophically here
+        a, b, c = 1.0 - th * th / 6.0, 0.5 - th * th / 24.0, 1.0 / 6.0 - th * th / 120.0
     else:
-        R = Rotation.from_rotvec(w).as_matrix()
-        Vm = np.eye(3) + (1 - np.cos(th)) / th**2 * W + (th - np.sin(th)) / th**3 * (W @ W)
+        a, b, c = np.sin(th) / th, (1 - np.cos(th)) / th**2, (th - np.sin(th)) / th**3
+    R = np.eye(3) + a * W + b * W2  # Rodrigues
+    Vm = np.eye(3) + b * W + c * W2
     return make_T(R, Vm @ v)
 
 
@@ -50,10 +51,11 @@ def se3_log(T: np.ndarray) -> np.ndarray:
     w = Rotation.from_matrix(T[:3, :3]).as_rotvec()
     th = float(np.linalg.norm(w))
     W = skew(w)
-    if th < 1e-9:
-        Vinv = np.eye(3) - 0.5 * W
+    if th < 1e-4:  # series of the coefficient below: 1/12 + th^2/720
+        k = 1.0 / 12.0 + th * th / 720.0
     else:
-        Vinv = np.eye(3) - 0.5 * W + (1 / th**2) * (1 - th * np.sin(th) / (2 * (1 - np.cos(th)))) * (W @ W)
+        k = (1 - th * np.sin(th) / (2 * (1 - np.cos(th)))) / th**2
+    Vinv = np.eye(3) - 0.5 * W + k * (W @ W)
     return np.concatenate([Vinv @ T[:3, 3], w])
 
 

@@ -1,0 +1,161 @@
+"""Servoing scenarios (Tables 3 and 6): where the camera starts and where it must end.
+
+A scenario YAML gives either the pixel corners of the initial and desired views
+plus the plate's size (the camera poses are then recovered by planar PnP), or the
+camera poses themselves (``initial_pose`` / ``desired_pose``: the camera in the
+plate's frame, ``xyz_m`` and ``rpy_deg``). The plate's place in the robot base
+frame (``b_T_o``) comes from the scenario or the default of config/placement.yaml.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from .camera import Camera, load_camera
+from .config import CONFIG_DIR, ConfigError, Section, load_yaml, resolve_named
+from .geometry import inv_T, make_T, pose_from_xyz_rpy
+from .target import Plate
+
+
+@dataclass(frozen=True)
+class Disturbance:
+    """A step added to the depth estimate between start_s and end_s (section 5.1)."""
+
+    kind: str  # "relative": Z_hat = (1 + magnitude) Z; "absolute": Z_hat = Z + magnitude [m]
+    magnitude: float
+    start_s: float
+    end_s: float
+
+    def apply(self, Z_m: np.ndarray, t_s: float) -> np.ndarray:
+        if not self.start_s <= t_s < self.end_s:
+            return Z_m
+        return Z_m * (1.0 + self.magnitude) if self.kind == "relative" else Z_m + self.magnitude
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    camera: Camera
+    plate: Plate
+    o_T_c0: np.ndarray  # initial camera pose in the plate frame
+    o_T_cd: np.ndarray  # desired camera pose in the plate frame
+    b_T_o: np.ndarray  # the plate in the robot base frame
+    kp: float
+    ks: float
+    trajectory_gains: dict = field(default_factory=dict)  # trajectory -> (kp, ks)
+    disturbance: Disturbance | None = None
+    source: str = ""
+    pnp_residual_px: float = 0.0  # RMS misfit of the given pixel corners (0 for given poses)
+
+    @property
+    def f0_px(self) -> np.ndarray:
+        return self.plate.features_px(self.camera, inv_T(self.o_T_c0))
+
+    @property
+    def fd_px(self) -> np.ndarray:
+        return self.plate.features_px(self.camera, inv_T(self.o_T_cd))
+
+    def gains_for(self, trajectory: str) -> tuple[float, float]:
+        return self.trajectory_gains.get(trajectory, (self.kp, self.ks))
+
+    @property
+    def straight_mm(self) -> float:
+        return float(np.linalg.norm(self.o_T_c0[:3, 3] - self.o_T_cd[:3, 3]) * 1000.0)
+
+
+def pose_from_corners(camera: Camera, plate: Plate, uv_px: np.ndarray) -> tuple[np.ndarray, float]:
+    """Planar PnP: the camera pose in the plate frame o_T_c from 4 pixel corners.
+
+    Returns (o_T_c, RMS reprojection error px). SQPnP gives the global optimum
+    (IPPE returns NaN on exactly fronto-parallel views such as Test 2's);
+    Levenberg-Marquardt refines it.
+    """
+    obj = plate.corners_o().astype(np.float64)
+    img = np.asarray(uv_px, np.float64).reshape(4, 1, 2)
+    ok, rvec, tvec = cv2.solvePnP(obj, img, camera.K, None, flags=cv2.SOLVEPNP_SQPNP)
+    if not ok or not np.all(np.isfinite(tvec)):
+        raise ValueError("planar PnP found no pose for these corners")
+    rvec, tvec = cv2.solvePnPRefineLM(obj, img, camera.K, None, rvec, tvec)
+    c_T_o = make_T(cv2.Rodrigues(rvec)[0], tvec.reshape(3))
+    resid = plate.features_px(camera, c_T_o).reshape(4, 2) - np.asarray(uv_px, float).reshape(4, 2)
+    return inv_T(c_T_o), float(np.sqrt(np.mean(np.sum(resid**2, axis=1))))
+
+
+def default_placement() -> np.ndarray:
+    sec = Section(CONFIG_DIR / "placement.yaml", load_yaml(CONFIG_DIR / "placement.yaml"))
+    p = sec.sub("b_T_o")
+    return pose_from_xyz_rpy(p.vector("xyz_m", 3), np.radians(p.vector("rpy_deg", 3)))
+
+
+def _pose(sec: Section, key: str) -> np.ndarray:
+    p = sec.sub(key)
+    p.unknown_keys({"xyz_m", "rpy_deg"})
+    return pose_from_xyz_rpy(p.vector("xyz_m", 3), np.radians(p.vector("rpy_deg", 3)))
+
+
+def _corners(sec: Section, key: str, camera: Camera) -> np.ndarray:
+    value = sec.raw(key)
+    if not isinstance(value, list) or len(value) != 4:
+        raise sec.error(key, value, "expected 4 corners [[u, v], ...] in px")
+    uv = np.array([Section(sec.file, {"c": c}, f"{sec._field(key)}[{i}]").vector("c", 2) for i, c in enumerate(value)])
+    if not camera.in_view(uv):
+        raise sec.error(key, value, f"corners must lie inside the {camera.width_px}x{camera.height_px} image")
+    return uv
+
+
+def load_scenario(name_or_path: str) -> Scenario:
+    """A scenario by built-in name (``test1``) or YAML path, validated."""
+    path = resolve_named(name_or_path, "scenarios", "scenario")
+    sec = Section(path, load_yaml(path))
+    sec.unknown_keys({"name", "camera", "plate", "initial_px", "desired_px", "initial_pose", "desired_pose",
+                      "b_T_o", "gains", "trajectory_gains", "disturbance"})
+    try:
+        camera = load_camera(sec.str("camera", "sim"))
+    except ConfigError as exc:
+        raise sec.error("camera", sec.raw("camera", "sim"), str(exc)) from None
+    pl = sec.sub("plate", {})
+    pl.unknown_keys({"width_m", "height_m"})
+    plate = Plate(pl.num("width_m", 0.10, positive=True), pl.num("height_m", 0.10, positive=True))
+
+    residual = 0.0
+    poses = {}
+    for which in ("initial", "desired"):
+        if sec.has(f"{which}_pose") == sec.has(f"{which}_px"):
+            raise sec.error(f"{which}_px", sec.raw(f"{which}_px", None),
+                            f"give exactly one of {which}_px (pixel corners) or {which}_pose")
+        if sec.has(f"{which}_pose"):
+            poses[which] = _pose(sec, f"{which}_pose")
+        else:
+            uv = _corners(sec, f"{which}_px", camera)
+            poses[which], rms = pose_from_corners(camera, plate, uv)
+            residual = max(residual, rms)
+
+    b_T_o = _pose(sec, "b_T_o") if sec.has("b_T_o") else default_placement()
+    g = sec.sub("gains", {})
+    g.unknown_keys({"kp", "ks"})
+    tg = {}
+    tgs = sec.sub("trajectory_gains", {})
+    for traj in tgs.data:
+        t = tgs.sub(traj)
+        t.unknown_keys({"kp", "ks"})
+        if traj not in ("line", "spline", "bezier"):
+            raise tgs.error(traj, tgs.data[traj], "unknown trajectory (line, spline, bezier)")
+        tg[traj] = (t.num("kp", positive=True), t.num("ks", nonneg=True))
+    dist = None
+    if sec.has("disturbance"):
+        d = sec.sub("disturbance")
+        d.unknown_keys({"kind", "magnitude", "start_s", "end_s"})
+        dist = Disturbance(d.str("kind", choices=("relative", "absolute")), d.num("magnitude"),
+                           d.num("start_s", nonneg=True), d.num("end_s", nonneg=True))
+        if dist.end_s <= dist.start_s:
+            raise d.error("end_s", dist.end_s, "must be after start_s")
+    return Scenario(
+        name=sec.str("name", Path(path).stem), camera=camera, plate=plate,
+        o_T_c0=poses["initial"], o_T_cd=poses["desired"], b_T_o=b_T_o,
+        kp=g.num("kp", 0.9, positive=True), ks=g.num("ks", 0.01, nonneg=True), trajectory_gains=tg,
+        disturbance=dist, source=str(path), pnp_residual_px=residual,
+    )

@@ -1,0 +1,164 @@
+"""The closed-loop simulator of section 5.1: geometry only, no images, no I/O.
+
+Each step (dt_s, 0.1 s by default): project the plate into the camera, take the
+reference from the plan (or the fixed desired features), estimate the depth,
+build J_hat (eq. 3), compute the twist V, hold it over dt. Two bodies:
+``robot`` (the IRB 1200 carries the camera: joint rates by eq. 12, the whole
+vector scaled into the Table 1 speed limits) and ``free`` (the camera pose moves
+by the exact SE(3) exponential of V over dt).
+
+:func:`simulate` returns a :class:`SimLog` of per-step arrays; metrics and figures
+are computed from it elsewhere.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from .camera import interaction_matrix_px
+from .control import IBVS, PDSMC, SMC
+from .geometry import inv_T, make_T, se3_exp
+from .planning import Plan, make_plan
+from .robot import Robot
+from .scenario import Disturbance, Scenario
+
+DEPTH_MODES = ("true", "desired", "fixed", "estimated")
+BODIES = ("robot", "free")
+FEEDFORWARDS = ("analytic", "sampled")
+
+
+@dataclass(frozen=True)
+class SimSettings:
+    """How one case is run: the profile's choices plus the case's controller."""
+
+    dt_s: float = 0.1
+    run_s: float = 20.0
+    body: str = "robot"
+    depth: str = "true"
+    fixed_depth_m: float = 0.5
+    feedforward: str = "analytic"
+    stop_on_lost: bool = True
+    disturbance: Disturbance | None = None
+
+
+@dataclass(frozen=True)
+class SimLog:
+    """Per-step record (N steps; row k is the state at t[k] and the twist applied from it)."""
+
+    t_s: np.ndarray  # (N,)
+    f_px: np.ndarray  # (N, 8) measured features
+    f_ref_px: np.ndarray  # (N, 8) the reference the controller regulated to (plan or fd)
+    f_plan_px: np.ndarray  # (N, 8) the plan f(t)
+    e_px: np.ndarray  # (N, 8) f - f_ref
+    V: np.ndarray  # (N, 6) m/s, rad/s in the camera frame
+    q_rad: np.ndarray  # (N, 6) joint angles (NaN for the free body)
+    qd_rad_s: np.ndarray  # (N, 6) joint rates applied (after speed scaling)
+    speed_ratio: np.ndarray  # (N,) peak |qd_i| / limit_i demanded before scaling (NaN for free)
+    o_T_c: np.ndarray  # (N, 4, 4) the camera in the plate frame
+    Z_m: np.ndarray  # (N, 4) true corner depths
+    Z_hat_m: np.ndarray  # (N, 4) depths the controller used
+    fd_px: np.ndarray  # (8,)
+    lost: bool  # a feature left the image and the run stopped
+    step_wall_ms: np.ndarray  # (N,) wall time of each closed-loop step
+
+
+def _estimate_depths(scn: Scenario, f_px: np.ndarray) -> np.ndarray:
+    """Depths from the image alone: planar PnP of the current corners with the known plate."""
+    obj = scn.plate.corners_o()
+    ok, rvec, tvec = cv2.solvePnP(obj, f_px.reshape(4, 1, 2), scn.camera.K, None, flags=cv2.SOLVEPNP_SQPNP)
+    R = cv2.Rodrigues(rvec)[0]
+    return (obj @ R.T + tvec.reshape(3))[:, 2]
+
+
+def initial_joints(robot: Robot, b_T_c: np.ndarray, name: str = "") -> np.ndarray:
+    q = robot.ik_camera_any(b_T_c)
+    if q is None:
+        raise ValueError(f"scenario {name}: the IRB 1200 cannot reach the initial camera pose "
+                         f"(move the plate with b_T_o in the scenario or config/placement.yaml)")
+    return q
+
+
+def simulate(scn: Scenario, controller, plan: Plan, settings: SimSettings, robot: Robot | None = None,
+             q0_rad: np.ndarray | None = None) -> SimLog:
+    """Run one closed-loop case from the scenario's initial pose."""
+    cam, plate, dt = scn.camera, scn.plate, settings.dt_s
+    n = int(round(settings.run_s / dt)) + 1
+    fd = scn.fd_px
+    Zd = plate.depths_m(inv_T(scn.o_T_cd))
+    o_T_b = inv_T(scn.b_T_o)
+    use_robot = settings.body == "robot"
+    if use_robot:
+        if robot is None:
+            raise ValueError("the robot body needs a Robot")
+        q = initial_joints(robot, scn.b_T_o @ scn.o_T_c0, scn.name) if q0_rad is None else np.array(q0_rad, float)
+        o_T_c = o_T_b @ robot.fk_camera(q)
+    else:
+        q = np.full(6, np.nan)
+        o_T_c = scn.o_T_c0.copy()
+    controller.reset()
+
+    rec = {k: np.full((n,) + s, np.nan) for k, s in dict(
+        t_s=(), f_px=(8,), f_ref_px=(8,), f_plan_px=(8,), e_px=(8,), V=(6,), q_rad=(6,), qd_rad_s=(6,),
+        speed_ratio=(), o_T_c=(4, 4), Z_m=(4,), Z_hat_m=(4,), step_wall_ms=()).items()}
+    zeros8 = np.zeros(8)
+    lost = False
+    k = 0
+    for k in range(n):
+        t0 = time.perf_counter()
+        t = k * dt
+        c_T_o = inv_T(o_T_c)
+        f = plate.features_px(cam, c_T_o)
+        Z = plate.depths_m(c_T_o)
+        f_plan, fdot_plan = plan.at(t)
+        if settings.feedforward == "sampled":
+            fdot_plan = plan.sampled_rate(t, dt)
+        f_ref, fdot_ref = (f_plan, fdot_plan) if controller.tracks_plan else (fd, zeros8)
+        rec["t_s"][k], rec["f_px"][k], rec["f_plan_px"][k], rec["f_ref_px"][k] = t, f, f_plan, f_ref
+        rec["e_px"][k], rec["o_T_c"][k], rec["Z_m"][k], rec["q_rad"][k] = f - f_ref, o_T_c, Z, q
+        if not cam.in_view(f.reshape(4, 2)):
+            lost = True  # a real cell loses the features here: stop, no twist
+            rec["step_wall_ms"][k] = (time.perf_counter() - t0) * 1e3
+            break
+        if settings.depth == "true":
+            Z_hat = Z
+        elif settings.depth == "desired":
+            Z_hat = Zd
+        elif settings.depth == "fixed":
+            Z_hat = np.full(4, settings.fixed_depth_m)
+        else:
+            Z_hat = _estimate_depths(scn, f)
+        if settings.disturbance is not None:
+            Z_hat = settings.disturbance.apply(Z_hat, t)
+        J_hat = interaction_matrix_px(cam, f, Z_hat)
+        V = controller.twist(f, f_ref, fdot_ref, J_hat, dt)
+        rec["Z_hat_m"][k], rec["V"][k] = Z_hat, V
+        if use_robot:
+            b_T_c = scn.b_T_o @ o_T_c
+            qd, ratio = robot.scale_to_speed_limits(robot.joint_rates(q, V, b_T_c[:3, :3]))
+            q = np.clip(q + qd * dt, robot.q_min_rad, robot.q_max_rad)
+            o_T_c = o_T_b @ robot.fk_camera(q)
+            rec["qd_rad_s"][k], rec["speed_ratio"][k] = qd, ratio
+        else:
+            o_T_c = o_T_c @ se3_exp(V, dt)
+        rec["step_wall_ms"][k] = (time.perf_counter() - t0) * 1e3
+    m = k + 1
+    return SimLog(**{key: val[:m] for key, val in rec.items()}, fd_px=fd, lost=lost)
+
+
+def make_controller(name: str, kp: float, ks: float, pdsmc: dict | None = None):
+    """A controller by CLI name: ``smc`` (eq. 11), ``pd-smc`` (NOTES.md form) or ``ibvs`` (eq. 5)."""
+    if name == "smc":
+        return SMC(kp=kp, ks=ks)
+    if name == "ibvs":
+        return IBVS(lam=kp)
+    if name == "pd-smc":
+        p = pdsmc or {}
+        return PDSMC(kp=p["kp"], kd=p["kd"], eta=p["eta"], phi=p["phi"])
+    raise ValueError(f"unknown controller {name!r} (smc, pd-smc, ibvs)")
+
+
+__all__ = ["SimSettings", "SimLog", "simulate", "make_controller", "make_plan", "make_T", "DEPTH_MODES", "BODIES"]

@@ -1,0 +1,11 @@
+# Test 3 (Table 3): large rotation and translation; the plate starts 0.8 m away.
+# The paper's gains for the spline (Kp 0.3) and Bezier (Kp 0.9) plans are per trajectory.
+name: test3
+camera: sim
+plate: {width_m: 0.10, height_m: 0.10}
+initial_px: [[281, 775], [348, 859], [262, 937], [194, 850]]
+desired_px: [[712, 312], [712, 712], [312, 712], [312, 312]]
+gains: {kp: 0.9, ks: 0.01}
+trajectory_gains:
+  spline: {kp: 0.3, ks: 0.01}
+  bezier: {kp: 0.9, ks: 0.01}
