@@ -225,11 +225,14 @@ class IRC5Link:
             self._seq += 1
             return self._seq
 
-    def _exchange(self, session: _Session, seq: int, name: str, tmp: str, text: str) -> P.State:
+    def _exchange(self, session: _Session, seq: int, name: str, tmp: str, text: str,
+                  on_sent: Callable[[], None] | None = None) -> P.State:
         """Commit the file, wait for the state answering ``seq``; resend the same seq on timeout."""
         t = self.cfg.timeouts
         for attempt in range(t.resends + 1):
             session.commit(name, tmp, text)
+            if attempt == 0 and on_sent is not None:
+                on_sent()
             try:
                 st = self._fetch(session, time.monotonic() + t.ack_timeout_s, f"ack of seq {seq}",
                                  accept=lambda s: s.seq == seq and s.status != P.Status.READY)
@@ -240,10 +243,12 @@ class IRC5Link:
         raise LinkTimeout(seq, f"no acknowledgement of seq {seq} within {t.ack_timeout_s:g} s, "
                                f"{t.resends} resends ({last})")
 
-    def move(self, b_T_f_target: np.ndarray, speed_mm_s: float | None = None) -> RobotState:
+    def move(self, b_T_f_target: np.ndarray, speed_mm_s: float | None = None,
+             on_sent: Callable[[], None] | None = None) -> RobotState:
         """Move the flange to b_T_f_target (base frame, m); the new state once the motion is done.
 
         The PC's limits check runs first (CommandRefused with seq None, nothing sent).
+        ``on_sent`` is called once the command file is committed (for timing the link).
         """
         current = self.read_state()
         speed = self.cfg.motion.speed_mm_s if speed_mm_s is None else float(speed_mm_s)
@@ -252,7 +257,7 @@ class IRC5Link:
         seq = self._next_seq()
         text = P.encode_command(P.Command(seq, cmd.p_mm, cmd.quat, cmd.speed_mm_s))
         with self._lock:
-            st = self._exchange(self._main, seq, P.CMD_FILE, P.CMD_TMP, text)
+            st = self._exchange(self._main, seq, P.CMD_FILE, P.CMD_TMP, text, on_sent)
         return answer_to_state(RobotState.from_protocol(st))
 
     def stop(self) -> None:

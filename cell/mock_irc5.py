@@ -113,6 +113,7 @@ class Controller:
         self.pers = Pers()
         self.executed: list[int] = []   # seqs that moved the robot (a test's ground truth)
         self.answers = 0
+        self.answered = 0
         self.incomplete_seen = 0        # passes that found a file without its END line
         self.restarts = 0
         self.restart_requested = False
@@ -254,6 +255,7 @@ class Controller:
         self.seq, self.status, self.reason = seq, status, reason
         self.answers += 1
         self.write_state(answer=True)
+        self.answered = self.answers  # after the write: what a test may wait for
 
     def state(self) -> P.State:
         p_mm, quat = pose_to_mm_quat(self.arm.b_T_f())
@@ -320,12 +322,15 @@ def _handler_class(mock: "MockIRC5"):
                 self.del_channel()
                 self.ioloop.call_later(faults.upload_chunk_delay_s, self._resume)
 
+        handle_read_event = handle_read  # the base class binds the name to its own method
+
         def _resume(self):
             if self.connected and not self._closed:
                 self.add_channel(events=self.ioloop.READ)
 
     class Handler(FTPHandler):
         banner = "mock IRC5 FTP server ready"
+        auth_failed_timeout = 0.2  # pyftpdlib's 3 s would slow every login test
         if faults.upload_chunk_delay_s > 0:
             dtp_handler = SlowDTP
 
@@ -468,11 +473,13 @@ class SimLink:
         self._check_open()
         return RobotState.from_protocol(self.controller.state())
 
-    def move(self, b_T_f_target: np.ndarray) -> RobotState:
+    def move(self, b_T_f_target: np.ndarray, on_sent: Callable[[], None] | None = None) -> RobotState:
         self._check_open()
         cmd = command_for(self._seq + 1, b_T_f_target, self.cfg.motion.speed_mm_s)
         preflight(cmd, self.read_state(), self.cfg.limits)
         self._seq += 1
+        if on_sent is not None:
+            on_sent()
         return answer_to_state(RobotState.from_protocol(self.controller.answer_text(P.encode_command(cmd))))
 
     def stop(self) -> None:

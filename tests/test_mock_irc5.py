@@ -1,0 +1,315 @@
+"""The mock IRC5 over a real socket: round trip, refusals, faults. Real FTP on 127.0.0.1.
+
+Commands that the PC would refuse itself are written raw (through the client's own
+commit, so over FTP) to show that the controller refuses them too, with the module's
+status, and that the simulated robot does not move.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ftplib
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from cell import protocol as P
+from cell.geometry import pose_to_mm_quat
+from cell.link import CommandRefused, LinkTimeout, StalePose
+from cell.mock_irc5 import Faults, Q_TEST5_DEG, fast_config, mock_cell
+
+CFG = fast_config()
+Q_STRETCHED = (0.0, 50.0, -84.0, 0.0, 0.0, 0.0)  # wrist centre 703 mm from the shoulder: full reach
+
+
+@contextlib.contextmanager
+def cell(faults=Faults(), speedup=50.0, q0_deg=Q_TEST5_DEG, cfg=CFG):
+    with mock_cell(q0_deg=q0_deg, speedup=speedup, faults=faults, cfg=cfg) as (mock, link):
+        yield mock, link
+
+
+def shifted(T: np.ndarray, dx_m=0.0, dy_m=0.0, dz_m=0.0) -> np.ndarray:
+    out = T.copy()
+    out[:3, 3] += (dx_m, dy_m, dz_m)
+    return out
+
+
+def raw(link, seq, p_mm, quat, speed=100.0) -> None:
+    """Write a command over FTP without the PC's check."""
+    text = P.encode_command(P.Command(seq, tuple(p_mm), tuple(quat), speed))
+    link._main.commit(P.CMD_FILE, P.CMD_TMP, text)
+
+
+def raw_text(link, text: str) -> None:
+    link._main.commit(P.CMD_FILE, P.CMD_TMP, text)
+
+
+def answer_after(mock, n_before: int, timeout_s: float = 3.0):
+    deadline = time.monotonic() + timeout_s
+    while mock.controller.answered <= n_before:
+        assert time.monotonic() < deadline, "the controller never answered"
+        time.sleep(0.002)
+    st = P.decode_state((mock.home_dir / CFG.folder / P.STATE_FILE).read_text())
+    assert isinstance(st, P.State)
+    return st
+
+
+def test_round_trip_moves_the_robot_and_acknowledges_the_seq():
+    with cell() as (mock, link):
+        start = link.read_state()
+        assert (start.status, start.seq) == (P.Status.READY, 0)
+        np.testing.assert_allclose(start.q_deg, Q_TEST5_DEG, atol=1e-4)
+        target = shifted(start.b_T_f, dx_m=0.02, dz_m=-0.01)
+        sent = []
+        st = link.move(target, on_sent=lambda: sent.append(time.monotonic()))
+        assert (st.seq, st.status, st.reason) == (1, P.Status.DONE, "done") and len(sent) == 1
+        np.testing.assert_allclose(st.b_T_f, target, atol=2e-6)
+        np.testing.assert_allclose(mock.true_b_T_f(), target, atol=1e-6)
+        assert not (mock.home_dir / CFG.folder / P.CMD_FILE).exists()  # consumed
+        assert link.move(shifted(target, dy_m=0.01)).seq == 2
+        assert mock.executed() == [1, 2]
+
+
+@pytest.mark.parametrize("how, status", [
+    (lambda T: shifted(T, dx_m=0.30), P.Status.OUTSIDE_WORKSPACE),   # x 840 mm > x_max 750
+    (lambda T: shifted(T, dy_m=-0.06), P.Status.STEP_TOO_LARGE),
+    (lambda T: np.where(np.eye(4, dtype=bool) & False, 0, T) * np.nan, P.Status.BAD_VALUE),
+])
+def test_the_pc_refuses_before_sending_and_nothing_moves(how, status):
+    with cell() as (mock, link):
+        before = mock.true_q_deg()
+        answers = mock.controller.answered
+        with pytest.raises(CommandRefused) as e:
+            link.move(how(link.read_state().b_T_f))
+        assert e.value.status == status and e.value.seq is None
+        time.sleep(0.02)
+        assert mock.controller.answered == answers and mock.executed() == []
+        np.testing.assert_array_equal(mock.true_q_deg(), before)
+
+
+def test_the_pc_refuses_a_speed_above_the_limit():
+    with cell() as (mock, link):
+        with pytest.raises(CommandRefused) as e:
+            link.move(link.read_state().b_T_f, speed_mm_s=CFG.limits.max_speed_mm_s * 2)
+        assert e.value.status == P.Status.SPEED_TOO_HIGH and mock.executed() == []
+
+
+def _here(mock):
+    p, q = pose_to_mm_quat(mock.true_b_T_f())
+    return tuple(p), tuple(q)
+
+
+@pytest.mark.parametrize("make, status", [
+    (lambda p, q: ((p[0], p[1], CFG.limits.z_max + 5), q, 100.0), P.Status.OUTSIDE_WORKSPACE),
+    (lambda p, q: ((p[0] + CFG.limits.max_step_mm + 1, p[1], p[2]), q, 100.0), P.Status.STEP_TOO_LARGE),
+    (lambda p, q: ((p[0] - 5, p[1], p[2]), q, CFG.limits.max_speed_mm_s + 1), P.Status.SPEED_TOO_HIGH),
+    (lambda p, q: (p, tuple(1.2 * v for v in q), 100.0), P.Status.BAD_VALUE),
+    (lambda p, q: ((p[0] - 5, p[1], p[2]), q, -10.0), P.Status.BAD_VALUE),
+])
+def test_the_controller_refuses_what_the_pc_would_and_nothing_moves(make, status):
+    with cell() as (mock, link):
+        before = mock.true_q_deg()
+        n = mock.controller.answered
+        raw(link, 1, *make(*_here(mock)))
+        st = answer_after(mock, n)
+        assert (st.seq, st.status) == (1, status) and st.reason
+        assert mock.executed() == []
+        np.testing.assert_array_equal(mock.true_q_deg(), before)
+
+
+def test_an_unreachable_target_is_refused():
+    with cell(q0_deg=Q_STRETCHED) as (mock, link):
+        p, q = _here(mock)
+        out = np.array(p) + 30.0 * np.array([0.76, 0.0, 0.65])  # outward along the stretched arm
+        assert P.check_target(out, q, 100.0, p, q, CFG.limits) is None  # inside box and step
+        n = mock.controller.answered
+        raw(link, 1, out, q)
+        st = answer_after(mock, n)
+        assert st.status == P.Status.UNREACHABLE and mock.executed() == []
+
+
+@pytest.mark.parametrize("mangle, reason", [
+    (lambda ls: ls[:4] + ["nan"] + ls[5:], "line 5: not a number"),
+    (lambda ls: ["IBVS-CMD 9"] + ls[1:], "bad format marker"),
+    (lambda ls: ls[:-1] + ["0"] + ls[-1:], "expected 11 lines, got 12"),
+    (lambda ls: ls[:-1], "no end line"),  # never completed: refused after incomplete_timeout_s
+])
+def test_malformed_commands_are_refused_with_seq_0(mangle, reason):
+    with cell() as (mock, link):
+        before = mock.true_q_deg()
+        p, q = _here(mock)
+        lines = P.encode_command(P.Command(1, (p[0] - 5, p[1], p[2]), q, 100.0)).splitlines()
+        n = mock.controller.answered
+        raw_text(link, "\n".join(mangle(lines)) + "\n")
+        st = answer_after(mock, n)
+        assert (st.seq, st.status, st.reason) == (0, P.Status.MALFORMED, reason)
+        assert mock.executed() == [] and not (mock.home_dir / CFG.folder / P.CMD_FILE).exists()
+        np.testing.assert_array_equal(mock.true_q_deg(), before)
+
+
+@pytest.mark.parametrize("seq", [2.5, 0, P.SEQ_MAX + 1, 3])
+def test_bad_and_old_sequence_numbers_are_refused(seq):
+    with cell() as (mock, link):
+        walk(link, 4)  # last_seq 4
+        before = mock.true_q_deg()
+        p, q = _here(mock)
+        n = mock.controller.answered
+        text = P.encode_command(P.Command(1, (p[0] - 5, p[1], p[2]), q, 100.0)).replace("\n1\n", f"\n{seq}\n", 1)
+        raw_text(link, text)
+        st = answer_after(mock, n)
+        assert st.status == P.Status.BAD_SEQ and st.last_seq == 4
+        assert st.seq == (3 if seq == 3 else 0)
+        np.testing.assert_array_equal(mock.true_q_deg(), before)
+        assert mock.executed() == [1, 2, 3, 4]
+
+
+def test_a_resent_seq_is_acknowledged_again_and_not_executed():
+    with cell() as (mock, link):
+        p, q = _here(mock)
+        target = (p[0] - 10, p[1], p[2])
+        for _ in range(3):
+            n = mock.controller.answered
+            raw(link, 1, target, q)
+            st = answer_after(mock, n)
+            assert (st.seq, st.status) == (1, P.Status.DONE)
+        assert mock.executed() == [1]
+        np.testing.assert_allclose(_here(mock)[0], target, atol=1e-3)
+
+
+def test_ftp_paths_cannot_escape_the_controller_root():
+    with cell() as (mock, link):
+        c = link.cfg.connection
+        ftp = ftplib.FTP()
+        ftp.connect("127.0.0.1", mock.port, timeout=5)
+        ftp.login(c.user, c.password)
+        try:
+            ftp.cwd("/../../../../..")
+            assert ftp.pwd() == "/"
+            with contextlib.suppress(ftplib.error_perm):
+                ftp.storbinary("STOR ../../../../../escaped.txt", _bytes(b"x"))
+            with contextlib.suppress(ftplib.error_perm):
+                ftp.rename(f"{mock.home_dir.relative_to(mock.root)}/{CFG.folder}/{P.STATE_FILE}", "../../x.txt")
+        finally:
+            ftp.close()
+        outside = {p.name for p in mock.root.parent.iterdir()}
+        assert "escaped.txt" not in outside and "x.txt" not in outside
+        assert mock.executed() == []
+
+
+def test_only_the_configured_account_logs_in():
+    with cell() as (mock, _):
+        ftp = ftplib.FTP()
+        ftp.connect("127.0.0.1", mock.port, timeout=5)
+        with pytest.raises(ftplib.error_perm):
+            ftp.login("anonymous", "guest")
+        ftp.close()
+
+
+def _bytes(data: bytes):
+    import io
+
+    return io.BytesIO(data)
+
+
+# --- faults -----------------------------------------------------------------------------
+def walk(link, n: int, dx_m=-0.004):  # towards the base: Test 5's pose is near full reach
+    states = []
+    for _ in range(n):
+        states.append(link.move(shifted(link.read_state().b_T_f, dx_m=dx_m)))
+    return states
+
+
+def test_dropped_connections_are_reopened_and_nothing_runs_twice():
+    with cell(faults=Faults(drop_after_ftp_commands=12)) as (mock, link):
+        states = walk(link, 8)
+        assert [s.seq for s in states] == list(range(1, 9))
+        assert mock.executed() == list(range(1, 9))
+        assert mock.drops > 0 and link.reconnects > 0
+
+
+def test_slow_uploads_without_rename_are_read_only_when_complete():
+    faults = Faults(upload_chunk_delay_s=0.02, refuse_rename=True)
+    with cell(faults=faults, cfg=fast_config(incomplete_timeout_s=1.0, ack_timeout_s=2.0)) as (mock, link):
+        target = shifted(link.read_state().b_T_f, dx_m=0.01, dy_m=-0.01)
+        st = link.move(target)
+        assert st.status == P.Status.DONE and mock.executed() == [1]
+        assert mock.controller.incomplete_seen > 0  # it did see the half-written cmd.txt
+        np.testing.assert_allclose(mock.true_b_T_f(), target, atol=1e-6)
+        assert not link._main.rename_ok and not mock.controller.rename_ok
+
+
+def test_refused_renames_fall_back_to_writing_in_place_on_both_sides():
+    with cell(faults=Faults(refuse_rename=True)) as (mock, link):
+        assert [s.status for s in walk(link, 3)] == [P.Status.DONE] * 3
+        assert mock.executed() == [1, 2, 3]
+        assert not link._main.rename_ok and not mock.controller.rename_ok
+
+
+def test_a_corrupt_state_file_is_read_past():
+    with cell(faults=Faults(corrupt_state_at=1)) as (mock, link):
+        st = link.move(shifted(link.read_state().b_T_f, dz_m=0.01))
+        assert (st.seq, st.status) == (1, P.Status.DONE) and mock.executed() == [1]
+
+
+def test_a_frozen_state_file_ends_in_timeout_then_stale_pose():
+    cfg = fast_config(ack_timeout_s=0.25, resends=1, stale_after_s=0.2)
+    with cell(faults=Faults(freeze_state_at=2), cfg=cfg) as (mock, link):
+        walk(link, 1)
+        with pytest.raises(LinkTimeout) as e:
+            walk(link, 1)
+        assert e.value.seq == 2 and "seq 2" in str(e.value)
+        assert mock.executed() == [1, 2]  # the resend was not executed again
+        with pytest.raises(StalePose):
+            link.read_state()
+
+
+def test_a_restart_mid_move_answers_motion_error_and_never_reruns():
+    with cell(faults=Faults(restart_at=2), speedup=5.0) as (mock, link):
+        walk(link, 1)
+        with pytest.raises(CommandRefused) as e:
+            walk(link, 1)
+        assert (e.value.status, e.value.seq) == (P.Status.MOTION_ERROR, 2)
+        assert "restart" in e.value.reason
+        assert mock.controller.restarts == 1 and mock.executed() == [1, 2]
+        assert walk(link, 1)[0].seq == 3 and mock.executed() == [1, 2, 3]
+
+
+def test_a_program_restart_between_moves_is_harmless():
+    with cell() as (mock, link):
+        walk(link, 2)
+        mock.restart_controller()
+        deadline = time.monotonic() + 2
+        while mock.controller.restarts == 0:
+            assert time.monotonic() < deadline
+            time.sleep(0.005)
+        st = link.read_state()
+        assert st.status == P.Status.READY
+        assert walk(link, 1)[0].seq == 3 and mock.executed() == [1, 2, 3]
+
+
+def test_stop_halts_a_move_in_progress():
+    with cell(speedup=1.0) as (mock, link):
+        start = link.read_state().b_T_f
+        target = shifted(start, dx_m=-0.045)  # 0.45 s at 100 mm/s
+        result = {}
+
+        def mover():
+            try:
+                link.move(target)
+            except CommandRefused as exc:
+                result["refused"] = exc
+
+        t = threading.Thread(target=mover)
+        t.start()
+        time.sleep(0.15)
+        link.stop()
+        t.join(5)
+        assert result["refused"].status == P.Status.STOPPED and result["refused"].seq == 1
+        travelled = start[0, 3] - mock.true_b_T_f()[0, 3]
+        assert 0.001 < travelled < 0.044
+        link.stop()  # twice is fine
+        assert link.read_state().status == P.Status.STOPPED and mock.executed() == [1]
+        link.close()
+        link.stop()  # and after close
