@@ -439,8 +439,9 @@ class MockIRC5:
 
     def link_config(self, **overrides) -> P.LinkConfig:
         """This mock's connection settings in a LinkConfig for IRC5Link."""
-        conn = replace(self.cfg.connection, host="127.0.0.1", port=self.port, user=self.user,
-                       password=self.password, system=None, **overrides)
+        fields = {"host": "127.0.0.1", "port": self.port, "user": self.user, "password": self.password,
+                  "system": None, **overrides}
+        conn = replace(self.cfg.connection, **fields)
         return replace(self.cfg, connection=conn)
 
 

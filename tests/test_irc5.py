@@ -1,0 +1,150 @@
+"""The ftplib client against the mock IRC5: login, discovery, errors that name what failed,
+active mode, sequence numbers over reconnects; SimLink; the ``cell mock-irc5`` command."""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cell import protocol as P
+from cell.config import ConfigError
+from cell.irc5 import IRC5Link
+from cell.link import CommandRefused, LinkError, RobotLink
+from cell.mock_irc5 import MockIRC5, SimLink, fast_config, mock_cell
+
+CFG = fast_config()
+CELL = [sys.executable, "-c", "from cell.cli import main; main()"]
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture
+def mock():
+    m = MockIRC5(cfg=CFG, speedup=50.0).start()
+    yield m
+    m.stop()
+
+
+def with_conn(cfg: P.LinkConfig, **kw) -> P.LinkConfig:
+    return replace(cfg, connection=replace(cfg.connection, **kw))
+
+
+def step(T: np.ndarray, dz_m: float) -> np.ndarray:
+    out = T.copy()
+    out[2, 3] += dz_m
+    return out
+
+
+def test_wrong_password_names_the_login(mock):
+    with pytest.raises(LinkError, match=f"login as '{mock.user}'"):
+        IRC5Link(mock.link_config(password="wrong"))
+
+
+def test_nobody_listening_names_host_and_port():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    with pytest.raises(LinkError, match=f"connect to 127.0.0.1:{port} failed"):
+        IRC5Link(with_conn(CFG, host="127.0.0.1", port=port, user="u", password="p", reconnect_attempts=0))
+
+
+def test_no_user_is_a_config_error_naming_the_field(mock):
+    with pytest.raises(ConfigError) as e:
+        IRC5Link(mock.link_config(user=None))
+    assert e.value.field == "connection.user"
+
+
+def test_credentials_from_the_environment(mock):
+    env = {"IRC5_FTP_USER": mock.user, "IRC5_FTP_PASSWORD": mock.password}
+    cfg = P.link_config_from_dict(_raw_yaml(), "irc5.yaml", env=env)
+    cfg = replace(fast_config(cfg), connection=replace(cfg.connection, host="127.0.0.1", port=mock.port))
+    with IRC5Link(cfg) as link:
+        assert link.read_state().status == P.Status.READY
+
+
+def _raw_yaml() -> dict:
+    from cell.config import load_yaml
+
+    return load_yaml(ROOT / "config" / "irc5.yaml")
+
+
+def test_missing_folder_says_so(mock):
+    with pytest.raises(LinkError, match="folder /hd0a/IRB1200_SIM/HOME/elsewhere not found"):
+        IRC5Link(replace(mock.link_config(), folder="elsewhere"))
+
+
+def test_two_systems_need_the_system_named(mock):
+    (mock.root / "hd0a" / "OTHER_SYS" / "HOME").mkdir(parents=True)
+    with pytest.raises(LinkError, match="several system folders"):
+        IRC5Link(mock.link_config())
+    with IRC5Link(mock.link_config(system=mock.system)) as link:
+        assert link.read_state().seq == 0
+
+
+def test_active_mode_works(mock):
+    with IRC5Link(mock.link_config(passive=False)) as link:
+        st = link.move(step(link.read_state().b_T_f, -0.01))
+        assert st.status == P.Status.DONE
+
+
+def test_a_new_link_continues_the_sequence(mock):
+    with IRC5Link(mock.link_config()) as a:
+        a.move(step(a.read_state().b_T_f, -0.005))
+        a.move(step(a.read_state().b_T_f, -0.005))
+    with IRC5Link(mock.link_config()) as b:
+        assert b.move(step(b.read_state().b_T_f, -0.005)).seq == 3
+    assert mock.executed() == [1, 2, 3]
+
+
+def test_both_links_are_robot_links():
+    with SimLink(cfg=CFG) as sim, mock_cell(cfg=CFG, speedup=50.0) as (_, link):
+        assert isinstance(sim, RobotLink) and isinstance(link, RobotLink)
+
+
+def test_simlink_answers_as_the_mock_does():
+    targets = [lambda T: step(T, -0.02), lambda T: step(T, -0.08), lambda T: step(T, 0.01),
+               lambda T: step(T, 0.5)]
+    with SimLink(cfg=CFG) as sim, mock_cell(cfg=CFG, speedup=50.0) as (_, link):
+        for make in targets:
+            outcomes = []
+            for lk in (sim, link):
+                try:
+                    st = lk.move(make(lk.read_state().b_T_f))
+                    outcomes.append((st.status, np.round(st.b_T_f[:3, 3], 5).tolist()))
+                except CommandRefused as exc:
+                    outcomes.append((exc.status, exc.seq))
+            assert outcomes[0] == outcomes[1]
+
+
+def test_the_command_runs_a_mock_a_link_can_use(tmp_path):
+    proc = subprocess.Popen([*CELL, "mock-irc5", "--port", "0", "--speedup", "50"],
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    try:
+        line = proc.stdout.readline()
+        assert "mock IRC5 on ftp://127.0.0.1:" in line, line + proc.stderr.read()
+        port = int(line.split("ftp://127.0.0.1:")[1].split()[0])
+        cfg = with_conn(CFG, host="127.0.0.1", port=port, user="ibvs", password="mock-only")
+        with IRC5Link(cfg) as link:
+            assert link.move(step(link.read_state().b_T_f, -0.01)).status == P.Status.DONE
+    finally:
+        proc.send_signal(signal.SIGINT)
+        proc.wait(10)
+    assert proc.returncode == 0
+
+
+@pytest.mark.parametrize("args, field", [
+    (["--speedup", "0"], "--speedup"), (["--q0", "1,2"], "--q0"), (["--port", "70000"], "--port"),
+    (["--q0", "0,0,0,0,0,400"], "--q0"),
+])
+def test_the_command_refuses_bad_input_with_exit_2(args, field):
+    r = subprocess.run([*CELL, "mock-irc5", *args], cwd=ROOT, capture_output=True,
+                       text=True, timeout=60)
+    assert r.returncode == 2 and field in r.stderr, r.stderr
