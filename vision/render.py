@@ -9,10 +9,12 @@ exactly (u, v): the principal point (512, 512) of Table 2 is the centre of pixel
 
 Anti-aliasing: every shape is a union of non-overlapping convex polygons; the value
 of a pixel is the fraction of its area the shape covers, integrated exactly along
-x and with the midpoint rule over ``supersample`` sub-rows along y (exact for
-edges that are straight within a sub-row, which all are except at a vertex). That
-keeps the rendered edge positions unbiased to a few thousandths of a pixel, which
-the sub-pixel accuracy tests of the detector rely on.
+x and with the midpoint rule over ``supersample`` sub-rows along y; the sub-rows
+at a polygon's top and bottom are weighted by how much of them it spans. Vertical
+and horizontal edges come out exact; elsewhere a pixel is within 0.03 of its exact
+area (the midpoint rule errs only where the coverage has a kink: at a vertex, or
+where a shallow edge leaves a pixel column), and those errors alternate along an
+edge, so the rendered edges carry no bias for the sub-pixel corner tests to see.
 """
 
 from __future__ import annotations
