@@ -67,6 +67,7 @@ def fig_views(run: Run, path: Path) -> None:
                 ax.plot(u, v, "+", color="red", ms=10)
                 ax.annotate(str(i + 1), (u, v), color="red", xytext=(4, -4), textcoords="offset points")
         ax.set_title(f"{title} (frame {ev[0]['k']})")
+    fig.subplots_adjust(left=0.01, right=0.99, wspace=0.04)
     _save(fig, path)
 
 

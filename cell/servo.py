@@ -467,83 +467,122 @@ def run_servo(cfg: CellConfig, world: World, writer, on_iteration: Callable[[dic
         events.append(ev)
         on_iteration(ev)
 
-    try:
-        state = world.link.read_state()
-        for k in range(s.max_iterations + 1):
-            if k == s.max_iterations:
-                break
-            if clock() - t_start > s.timeout_s:
-                reason, message = "not_converged", f"timeout after {s.timeout_s} s"
-                break
-            ev: dict[str, Any] = {"k": k, "t_s": clock() - t_start, "state": "tracking", "sent": False,
-                                  "pose": state_record(state)}
-            t0 = clock()
-            frame = world.source.grab()
-            t1 = clock()
-            exposed = world.exposure_started()
-            frame_ms = _ms(exposed, t1) if exposed is not None and t0 <= exposed <= t1 else 0.0
-            det = world.detector.detect(frame.image)
-            t2 = clock()
-            ev["frame"] = writer.write_frame(k, frame.image)
-            ev.update(frame_index=frame.index, frame_t_s=frame.t_s, detection=detection_record(det))
-            t3 = clock()
-            ms = {"frame": frame_ms, "grab": _ms(t0, t1) - frame_ms, "detect": _ms(t1, t2), "record": _ms(t2, t3)}
-            ev["ms"] = ms
-            if det.corners_px is None:
-                ev["state"] = "features_lost"
+    with _DeferredSigint() as interrupted:
+        try:
+            state = world.link.read_state()
+            for k in range(s.max_iterations + 1):
+                if interrupted.requested:
+                    raise KeyboardInterrupt
+                if k == s.max_iterations:
+                    break
+                if clock() - t_start > s.timeout_s:
+                    reason, message = "not_converged", f"timeout after {s.timeout_s} s"
+                    break
+                ev: dict[str, Any] = {"k": k, "t_s": clock() - t_start, "state": "tracking", "sent": False,
+                                      "pose": state_record(state)}
+                t0 = clock()
+                frame = world.source.grab()
+                t1 = clock()
+                exposed = world.exposure_started()
+                frame_ms = _ms(exposed, t1) if exposed is not None and t0 <= exposed <= t1 else 0.0
+                det = world.detector.detect(frame.image)
+                t2 = clock()
+                ev["frame"] = writer.write_frame(k, frame.image)
+                ev.update(frame_index=frame.index, frame_t_s=frame.t_s, detection=detection_record(det))
+                t3 = clock()
+                ms = {"frame": frame_ms, "grab": _ms(t0, t1) - frame_ms, "detect": _ms(t1, t2), "record": _ms(t2, t3)}
+                ev["ms"] = ms
+                if det.corners_px is None:
+                    ev["state"] = "features_lost"
+                    finish(ev)
+                    reason, message = "features_lost", f"frame {k}: plate not found ({det.reason})"
+                    break
+                f = np.asarray(det.corners_px, float).reshape(8)
+                ev["min_border_px"] = float(np.min(cfg.camera.border_distance_px(f.reshape(4, 2))))
+                if plan is None:
+                    plan = plan_for(s, f, world.fd_px)
+                t4 = clock()
+                step = servo_step(k, f, np.asarray(state.b_T_f), plan=plan, law=law, camera=cfg.camera, f_T_c=f_T_c,
+                                  settings=s, b_T_o=world.b_T_o)
+                t5 = clock()
+                ms["control"] = _ms(t4, t5)
+                ev.update(f_px=step.f_px, f_plan_px=step.f_plan_px, fdot_plan_px=step.fdot_plan_px, e_px=step.e_px,
+                          e_norm_px=float(np.linalg.norm(step.e_px)), e_final_px=step.e_final_norm_px, Z_m=step.Z_m,
+                          V=step.V, b_T_c=step.b_T_c, b_T_c_target=step.b_T_c_target, b_T_f_target=step.b_T_f_target)
+                streak = streak + 1 if step.e_final_norm_px < s.threshold_px else 0
+                if streak >= s.consecutive:
+                    ev["state"] = "converged"
+                    ms["software"] = ms["grab"] + ms["detect"] + ms["control"]
+                    finish(ev)
+                    reason, message = "converged", f"|f - fd| < {s.threshold_px} px for {s.consecutive} frames"
+                    break
+                ev["state"] = "tracking" if k < s.plan_steps else "holding"
+                if interrupted.requested:  # Ctrl-C while this frame was processed: do not send
+                    ev["state"] = "interrupted"
+                    finish(ev)
+                    raise KeyboardInterrupt
+                sent_at = [None]
+                try:
+                    t6 = clock()
+                    sent = _move(world.link, step.b_T_f_target, lambda: sent_at.__setitem__(0, clock()))
+                    t7 = clock()
+                except BaseException as exc:  # record the failed iteration, then stop below
+                    ev["error"] = {"kind": type(exc).__name__, "message": str(exc)}
+                    ev["state"] = _classify(exc)
+                    finish(ev)
+                    raise
+                ev["sent"] = True
+                ev["ack"] = state_record(sent)
+                ms["link"] = _ms(t6, t7)
+                # Without the link's word on when the command was out, the whole exchange
+                # (send + motion + acknowledgement) counts as "send": an upper bound.
+                ms["send"] = _ms(t6, sent_at[0]) if sent_at[0] is not None else ms["link"]
+                ms["wait"] = ms["link"] - ms["send"]
+                ms["software"] = ms["grab"] + ms["detect"] + ms["control"] + ms["send"]
                 finish(ev)
-                reason, message = "features_lost", f"frame {k}: plate not found ({det.reason})"
-                break
-            f = np.asarray(det.corners_px, float).reshape(8)
-            ev["min_border_px"] = float(np.min(cfg.camera.border_distance_px(f.reshape(4, 2))))
-            if plan is None:
-                plan = plan_for(s, f, world.fd_px)
-            t4 = clock()
-            step = servo_step(k, f, np.asarray(state.b_T_f), plan=plan, law=law, camera=cfg.camera, f_T_c=f_T_c,
-                              settings=s, b_T_o=world.b_T_o)
-            t5 = clock()
-            ms["control"] = _ms(t4, t5)
-            ev.update(f_px=step.f_px, f_plan_px=step.f_plan_px, fdot_plan_px=step.fdot_plan_px, e_px=step.e_px,
-                      e_norm_px=float(np.linalg.norm(step.e_px)), e_final_px=step.e_final_norm_px, Z_m=step.Z_m,
-                      V=step.V, b_T_c=step.b_T_c, b_T_c_target=step.b_T_c_target, b_T_f_target=step.b_T_f_target)
-            streak = streak + 1 if step.e_final_norm_px < s.threshold_px else 0
-            if streak >= s.consecutive:
-                ev["state"] = "converged"
-                ms["software"] = ms["grab"] + ms["detect"] + ms["control"]
-                finish(ev)
-                reason, message = "converged", f"|f - fd| < {s.threshold_px} px for {s.consecutive} frames"
-                break
-            ev["state"] = "tracking" if k < s.plan_steps else "holding"
-            sent_at = [None]
-            try:
-                t6 = clock()
-                sent = _move(world.link, step.b_T_f_target, lambda: sent_at.__setitem__(0, clock()))
-                t7 = clock()
-            except BaseException as exc:  # record the failed iteration, then stop below
-                ev["error"] = {"kind": type(exc).__name__, "message": str(exc)}
-                ev["state"] = _classify(exc)
-                finish(ev)
+                state = sent
+        except BaseException as exc:  # noqa: BLE001 - every stop is recorded, Ctrl-C included
+            reason = _classify(exc)
+            message = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
+            if isinstance(exc, KeyboardInterrupt):
+                message = "interrupted by the operator (Ctrl-C); no command sent after it"
+            if not isinstance(exc, (KeyboardInterrupt, Exception)):
                 raise
-            ev["sent"] = True
-            ev["ack"] = state_record(sent)
-            ms["link"] = _ms(t6, t7)
-            # Without the link's word on when the command was out, the whole exchange
-            # (send + motion + acknowledgement) counts as "send": an upper bound.
-            ms["send"] = _ms(t6, sent_at[0]) if sent_at[0] is not None else ms["link"]
-            ms["wait"] = ms["link"] - ms["send"]
-            ms["software"] = ms["grab"] + ms["detect"] + ms["control"] + ms["send"]
-            finish(ev)
-            state = sent
-    except BaseException as exc:  # noqa: BLE001 - every stop is recorded, Ctrl-C included
-        reason = _classify(exc)
-        message = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
-        if not isinstance(exc, (KeyboardInterrupt, Exception)):
-            raise
     stop_error = _tell_stop(world.link)
     summary = summarize(events, s, reason, cfg.experiment.paper_iterations if cfg.experiment else None)
     if stop_error:
         summary["stop_command"] = stop_error
     return Outcome(reason, message, summary)
+
+
+class _DeferredSigint:
+    """Ctrl-C during the loop sets a flag checked at safe points (before a grab and
+    before a send), so an iteration is never cut in half and its line is always
+    whole; a second Ctrl-C interrupts at once. Only the main thread gets signals."""
+
+    def __init__(self):
+        self.requested = False
+        self._previous = None
+
+    def _handler(self, signum, frame):
+        if self.requested:
+            raise KeyboardInterrupt
+        self.requested = True
+
+    def __enter__(self):
+        import signal
+        import threading
+
+        if threading.current_thread() is threading.main_thread():
+            self._previous = signal.signal(signal.SIGINT, self._handler)
+        return self
+
+    def __exit__(self, *exc):
+        import signal
+
+        if self._previous is not None:
+            signal.signal(signal.SIGINT, self._previous)
+            self._previous = None
 
 
 def _move(link, b_T_f_target: np.ndarray, on_sent: Callable[[], None]):

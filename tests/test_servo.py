@@ -209,3 +209,39 @@ def killed_run(tmp_path):
 def test_killed_run_is_readable(tmp_path):
     r = read_run(killed_run(tmp_path))
     assert r.interrupted and len(r.events) >= 4
+
+
+# --- the real cell's config ------------------------------------------------------------------
+
+def _real_cell(tmp_path, reference: np.ndarray) -> Path:
+    import cv2
+
+    cv2.imwrite(str(tmp_path / "reference.png"), reference)
+    path = tmp_path / "my-cell.yaml"
+    path.write_text((CONFIG_DIR / "cell.example.yaml").read_text())
+    return path
+
+
+def test_example_config_validates_and_a_missing_camera_stops_at_start_up(tmp_path):
+    from vision.render import render_plate
+
+    sim = load_cell_config()
+    _, c_T_o_d, _ = experiment_geometry(sim)
+    path = _real_cell(tmp_path, render_plate(sim.camera, sim.plate, c_T_o_d))
+    cfg = load_cell_config(path)
+    assert cfg.world == "real" and cfg.b_T_o is not None and cfg.source["device"] == 0
+    np.testing.assert_allclose(cfg.robot.f_T_c, sim.robot.f_T_c)
+    out = tmp_path / "runs"
+    p = subprocess.run([*CELL, "servo", "--config", str(path), "--out", str(out)], capture_output=True, text=True,
+                       timeout=60, env={**os.environ, "OPENCV_LOG_LEVEL": "OFF"})
+    assert p.returncode == EXIT_CODES["camera_error"], p.stderr
+    assert "camera 0" in p.stderr and not out.exists()
+
+
+def test_reference_without_a_plate_is_refused_at_start_up(tmp_path):
+    path = _real_cell(tmp_path, np.full((576, 1024, 3), 200, np.uint8))
+    out = tmp_path / "runs"
+    p = subprocess.run([*CELL, "servo", "--config", str(path), "--out", str(out)], capture_output=True, text=True,
+                       timeout=60)
+    assert p.returncode == 2 and "reference" in p.stderr and "no plate" in p.stderr
+    assert not out.exists()
