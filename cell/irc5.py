@@ -34,6 +34,7 @@ class _Session:
         self.ftp: ftplib.FTP | None = None
         self.rename_ok = True
         self.reconnects = 0
+        self.opened_once = False
 
     # --- connection -------------------------------------------------------------------
     def open(self) -> None:
@@ -46,7 +47,7 @@ class _Session:
         try:
             ftp.connect(c.host, c.port)
         except OSError as exc:
-            raise LinkError(f"connect to {c.host}:{c.port} failed: {exc}") from None
+            raise _Unreachable(f"connect to {c.host}:{c.port} failed: {exc}") from None
         try:
             ftp.login(c.user, c.password or "")
         except ftplib.error_perm as exc:
@@ -63,6 +64,7 @@ class _Session:
             ftp.close()
             raise LinkError(f"folder {folder} not found on the controller ({exc}): is IbvsServer running?") from None
         self.ftp = ftp
+        self.opened_once = True
 
     def _discover(self, ftp: ftplib.FTP) -> str:
         c = self.cfg.connection
@@ -94,14 +96,15 @@ class _Session:
                 if self.ftp is None:
                     self.open()
                 return op(self.ftp)
-            except _DROPPED as exc:
+            except (*_DROPPED, _Unreachable) as exc:
                 last = exc
                 self.close()
-                self.reconnects += 1
                 if attempt < attempts:
+                    self.reconnects += 1
                     time.sleep(min(0.5, 0.01 * 2 ** attempt))
         c = self.cfg.connection
-        raise LinkError(f"connection to {c.host}:{c.port} lost and {attempts} reconnects failed: {last!r}")
+        what = "lost" if self.opened_once else "could not be opened"
+        raise LinkError(f"connection to {c.host}:{c.port} {what} and {attempts} reconnects failed: {last!r}")
 
     # --- files ------------------------------------------------------------------------
     def retr(self, name: str) -> bytes | None:
@@ -296,6 +299,10 @@ class IRC5Link:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+class _Unreachable(LinkError):
+    """Internal: nobody answers at host:port (yet); worth another try."""
 
 
 class _Expired(Exception):

@@ -159,7 +159,11 @@ class Controller:
 
     # --- PROC HandleFile: ScanFile then the parse ----------------------------------------
     def handle_file(self, name: str, marker: str, n_values: int, handler) -> None:
-        parsed = P.scan(self.path(name).read_text(errors="replace"), marker, n_values)
+        try:
+            text = self.path(name).read_text(errors="replace")
+        except FileNotFoundError:
+            return  # gone between our looks (the PC replaced it): look again next pass
+        parsed = P.scan(text, marker, n_values)
         if parsed.kind == "incomplete":
             self.incomplete_seen += 1
             now = self.clock()
@@ -388,7 +392,10 @@ class MockIRC5:
         handler.passive_ports = None
         self._server = FTPServer(("127.0.0.1", self.port), handler, ioloop=IOLoop())
         self.port = self._server.address[1]
+        previous = self.controller
         self.controller = Controller(self.home_dir, self.cfg, self.arm, speedup=self.speedup, faults=self.faults)
+        if previous is not None:  # a reboot: PERS and the record of executed seqs survive
+            self.controller.pers, self.controller.executed = previous.pers, previous.executed
         self._stop.clear()
         self._threads = [threading.Thread(target=self._serve, name="mock-irc5-ftp", daemon=True),
                          threading.Thread(target=self.controller.run, args=(self._stop,), name="mock-irc5-rapid",
@@ -405,12 +412,22 @@ class MockIRC5:
         finally:
             server.close_all()
 
-    def stop(self) -> None:
-        """Stop the server and the controller; safe to call twice."""
+    def _halt(self) -> None:
         self._stop.set()
         for t in self._threads:
             t.join(timeout=5)
         self._threads = []
+
+    def reboot(self, down_s: float = 0.0) -> None:
+        """A controller reboot: every FTP session drops, nothing listens for ``down_s``, then the
+        program starts from main on the same port (PERS kept, the robot where it was)."""
+        self._halt()
+        time.sleep(down_s)
+        self.start()
+
+    def stop(self) -> None:
+        """Stop the server and the controller; safe to call twice."""
+        self._halt()
         if self._own_root:
             shutil.rmtree(self.root, ignore_errors=True)
             self._own_root = False

@@ -171,8 +171,9 @@ MODULE IbvsServer
     ENDWHILE
     Close ioFile;
   ERROR
-    ! Gone or busy (the PC replaced it): look again next pass.
+    ! Gone (the PC replaced it between our looks): look again next pass.
     bComplete := FALSE;
+    nLines := -1;
     Close ioFile;
     RETURN;
   ENDPROC
@@ -208,6 +209,7 @@ MODULE IbvsServer
 
   PROC HandleStop()
     ScanFile STOP_FILE;
+    IF nLines < 0 RETURN;
     IF StillWriting() RETURN;
     nStatus := ST_MALFORMED;
     IF bComplete ReadValues STOP_FILE, STOP_MARK, STOP_VALUES;
@@ -229,6 +231,7 @@ MODULE IbvsServer
 
   PROC HandleCmd()
     ScanFile CMD_FILE;
+    IF nLines < 0 RETURN;
     IF StillWriting() RETURN;
     nStatus := ST_MALFORMED;
     IF bComplete ReadValues CMD_FILE, CMD_MARK, CMD_VALUES;

@@ -17,7 +17,7 @@ import pytest
 
 from cell import protocol as P
 from cell.geometry import pose_to_mm_quat
-from cell.link import CommandRefused, LinkTimeout, StalePose
+from cell.link import CommandRefused, LinkError, LinkTimeout, StalePose
 from cell.mock_irc5 import Faults, Q_TEST5_DEG, fast_config, mock_cell
 
 CFG = fast_config()
@@ -313,3 +313,21 @@ def test_stop_halts_a_move_in_progress():
         assert link.read_state().status == P.Status.STOPPED and mock.executed() == [1]
         link.close()
         link.stop()  # and after close
+
+
+def test_a_reboot_drops_the_sessions_and_the_link_reconnects():
+    with cell() as (mock, link):
+        walk(link, 2)
+        mock.reboot()
+        assert link.read_state().status == P.Status.READY
+        assert walk(link, 1)[0].seq == 3
+        assert mock.executed() == [1, 2, 3] and link.reconnects >= 1
+
+
+def test_a_controller_that_stays_down_ends_in_a_clear_link_error():
+    with cell() as (mock, link):
+        walk(link, 1)
+        mock.stop()
+        with pytest.raises(LinkError, match=f"127.0.0.1:{mock.port} lost and 3 reconnects failed"):
+            walk(link, 1)
+        assert mock.executed() == [1]
