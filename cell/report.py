@@ -152,6 +152,11 @@ def fig_cartesian_path(run: Run, path: Path) -> None:
         ax.scatter(*p[0], color="tab:green", label="start")
         ax.scatter(*p[-1], color="tab:red", label="end")
         ax.legend(fontsize=8)
+        # One scale on all three axes, so a straight path looks straight.
+        mid, half = (p.max(0) + p.min(0)) / 2, max(float(np.ptp(p, axis=0).max()) / 2, 1.0)
+        ax.set_xlim(mid[0] - half, mid[0] + half)
+        ax.set_ylim(mid[1] - half, mid[1] + half)
+        ax.set_zlim(mid[2] - half, mid[2] + half)
     ax.set_xlabel("x (mm)")
     ax.set_ylabel("y (mm)")
     ax.set_zlabel("z (mm)")

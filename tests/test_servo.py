@@ -153,6 +153,27 @@ def test_silent_controller_stops_with_exit_6(tmp_path):
     assert "stop command failed" in r.stop["summary"].get("stop_command", "")
 
 
+def test_step_limit_stops_with_exit_3(tmp_path):
+    cfg = load_cell_config()
+    outcome, r = run(replace(cfg, servo=replace(cfg.servo, max_iterations=5)), tmp_path)
+    assert outcome.exit_code == EXIT_CODES["not_converged"] == 3
+    assert_complete(r, "not_converged")
+    assert len(r.events) == 5 and all(e["sent"] for e in r.events)
+    assert r.stop["summary"]["iterations_to_converge"] is None
+
+
+def test_stale_pose_stops_with_exit_7(tmp_path):
+    # A staleness limit far below the controller's refresh: a pose read between two
+    # state updates is stale, as it is from a controller whose state stopped updating.
+    cfg = load_cell_config()
+    outcome, r = run(cfg, tmp_path, timeouts={"stale_after_s": 0.001})
+    assert outcome.exit_code == EXIT_CODES["stale_pose"] == 7, outcome.message
+    assert "StalePose" in outcome.message
+    assert_complete(r, "stale_pose")  # stale before the first frame or later: no command after it
+    assert r.stop["summary"]["commands_sent"] == sum(e["sent"] for e in r.events)
+    assert not any(e.get("error") for e in r.events[:-1])
+
+
 def test_refused_target_is_never_sent(tmp_path):
     cfg = replace(load_cell_config(), workspace_override={"z_min": 650.0})  # the plate is below this floor
     outcome, r = run(cfg, tmp_path)
