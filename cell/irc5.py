@@ -18,7 +18,7 @@ import numpy as np
 
 from . import protocol as P
 from .config import ConfigError
-from .link import (CommandRefused, LinkError, LinkTimeout, RobotState, StalePose, answer_to_state, command_for,
+from .link import (CommandRefused, LinkError, LinkTimeout, RobotState, StalePose, require_done, command_for,
                    preflight)
 
 T = TypeVar("T")
@@ -261,7 +261,7 @@ class IRC5Link:
         text = P.encode_command(P.Command(seq, cmd.p_mm, cmd.quat, cmd.speed_mm_s))
         with self._lock:
             st = self._exchange(self._main, seq, P.CMD_FILE, P.CMD_TMP, text, on_sent)
-        return answer_to_state(RobotState.from_protocol(st))
+        return require_done(RobotState.from_protocol(st))
 
     def stop(self) -> None:
         """Tell the controller to stop (a move in progress ends STOPPED); idempotent.

@@ -95,7 +95,7 @@ def preflight(cmd: Command, current: RobotState, limits: Limits) -> None:
         raise CommandRefused(verdict[0], verdict[1], None)
 
 
-def answer_to_state(state: RobotState) -> RobotState:
+def require_done(state: RobotState) -> RobotState:
     """A move's answer: the state if DONE, else CommandRefused with its status."""
     if state.status != Status.DONE:
         raise CommandRefused(state.status, state.reason, state.seq)

@@ -28,8 +28,8 @@ from typing import Callable, Iterator
 import numpy as np
 
 from . import protocol as P
-from .geometry import pose_to_mm_quat
-from .link import LinkError, RobotState, answer_to_state, command_for, preflight
+from .geometry import pose_from_mm_quat, pose_to_mm_quat
+from .link import LinkError, RobotState, command_for, preflight, require_done
 from .robot import Robot, robot_from_file, with_camera
 
 # pyftpdlib configures stderr logging of every FTP command unless its logger has a handler.
@@ -83,7 +83,7 @@ class Arm:
         return self.robot.fk(self.q_rad())
 
 
-@dataclass
+@dataclass(frozen=True)
 class Pers:
     """RAPID PERS variables: they keep their values over a program restart."""
 
@@ -182,9 +182,12 @@ class Controller:
         if parsed.kind == "ok":
             kind, _, _ = P.check_seq(parsed.values[0], 0)
             seq = int(parsed.values[0]) if kind == "new" else 0
+        self.obey_stop(seq)
+
+    def obey_stop(self, seq: int) -> None:
         self.path(P.CMD_FILE).unlink(missing_ok=True)  # a pending move must not run after a stop
         if seq > self.pers.last_seq:
-            self.pers.last_seq = seq
+            self.pers = replace(self.pers, last_seq=seq)
         self.answer(seq, P.Status.STOPPED, "stopped")
 
     def handle_cmd(self, parsed: P.Parsed) -> None:
@@ -207,7 +210,7 @@ class Controller:
         cur_p, cur_q = pose_to_mm_quat(self.arm.b_T_f())
         verdict = P.check_target(cmd.p_mm, cmd.quat, cmd.speed_mm_s, cur_p, cur_q, self.cfg.limits)
         if verdict is None:
-            q = self.arm.robot.ik_camera(_target_T(cmd), self.arm.q_rad())
+            q = self.arm.robot.ik_camera(pose_from_mm_quat(cmd.p_mm, cmd.quat), self.arm.q_rad())
             if q is None:
                 verdict = (P.Status.UNREACHABLE, "no joint solution inside the axis ranges")
         if verdict is not None:
@@ -299,12 +302,6 @@ class Controller:
             self.remember(d.seq, P.Status.DONE, "done")
         self.seq, self.status, self.reason = d.seq, d.status, d.reason
         return self.state()
-
-
-def _target_T(cmd: P.Command) -> np.ndarray:
-    from .geometry import pose_from_mm_quat
-
-    return pose_from_mm_quat(cmd.p_mm, cmd.quat)
 
 
 # --- the FTP server ----------------------------------------------------------------------
@@ -498,13 +495,13 @@ class SimLink:
         self._seq += 1
         if on_sent is not None:
             on_sent()
-        return answer_to_state(RobotState.from_protocol(self.controller.answer_text(P.encode_command(cmd))))
+        return require_done(RobotState.from_protocol(self.controller.answer_text(P.encode_command(cmd))))
 
     def stop(self) -> None:
+        """Obeyed at once (motion is instant here); a no-op after close()."""
         if not self._closed:
             self._seq += 1
-            self.controller.pers.last_seq = self._seq
-            self.controller.seq, self.controller.status, self.controller.reason = self._seq, P.Status.STOPPED, "stopped"
+            self.controller.obey_stop(self._seq)
 
     def close(self) -> None:
         if not self._closed:

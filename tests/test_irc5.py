@@ -123,6 +123,22 @@ def test_simlink_answers_as_the_mock_does():
             assert outcomes[0] == outcomes[1]
 
 
+def test_simlink_stop_and_close():
+    sim = SimLink(cfg=CFG)
+    sim.move(step(sim.read_state().b_T_f, -0.01))
+    sim.stop()
+    sim.stop()
+    st = sim.read_state()
+    assert (st.seq, st.status) == (3, P.Status.STOPPED)
+    with pytest.raises(CommandRefused) as e:  # refused by the PC-side check, no seq spent
+        sim.move(step(st.b_T_f, 0.2))
+    assert e.value.status == P.Status.STEP_TOO_LARGE and e.value.seq is None
+    sim.close()
+    sim.stop()
+    with pytest.raises(LinkError, match="closed"):
+        sim.read_state()
+
+
 def test_the_command_runs_a_mock_a_link_can_use(tmp_path):
     proc = subprocess.Popen([*CELL, "mock-irc5", "--port", "0", "--speedup", "50"],
                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
