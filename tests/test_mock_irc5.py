@@ -331,3 +331,43 @@ def test_a_controller_that_stays_down_ends_in_a_clear_link_error():
         with pytest.raises(LinkError, match=f"127.0.0.1:{mock.port} lost and 3 reconnects failed"):
             walk(link, 1)
         assert mock.executed() == [1]
+
+
+def test_a_stop_discards_a_pending_command():
+    with cell(speedup=1.0) as (mock, link):
+        start = link.read_state().b_T_f
+        p, q = _here(mock)
+        moving = threading.Thread(target=_quiet_move, args=(link, shifted(start, dx_m=-0.045)))
+        moving.start()
+        time.sleep(0.1)
+        c = link.cfg.connection
+        other = ftplib.FTP()
+        other.connect("127.0.0.1", mock.port, timeout=5)
+        other.login(c.user, c.password)
+        other.cwd(f"/{mock.home_dir.relative_to(mock.root)}/{CFG.folder}")
+        text = P.encode_command(P.Command(50, (p[0] - 5, p[1], p[2]), q, 100.0))
+        other.storbinary(f"STOR {P.CMD_FILE}", _bytes(text.encode()))  # queued behind the move
+        other.quit()
+        link.stop()
+        moving.join(5)
+        assert mock.executed() == [1]  # seq 50 never ran
+        assert not (mock.home_dir / CFG.folder / P.CMD_FILE).exists()
+        assert link.read_state().seq == 2
+
+
+def _quiet_move(link, T):
+    try:
+        link.move(T)
+    except CommandRefused:
+        pass
+
+
+@pytest.mark.parametrize("speedup", [1.0, 10.0])
+def test_a_move_takes_the_time_its_speed_implies(speedup):
+    with cell(speedup=speedup) as (mock, link):
+        T = shifted(link.read_state().b_T_f, dz_m=-0.03)  # 30 mm at 100 mm/s: 0.3 s
+        expected = 0.030 / (CFG.motion.speed_mm_s / 1000.0) / speedup
+        t0 = time.perf_counter()
+        link.move(T)
+        took = time.perf_counter() - t0
+        assert expected <= took < expected + 0.1
