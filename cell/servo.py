@@ -26,6 +26,7 @@ code  reason              meaning
 7     stale_pose          the controller's state did not advance
 8     link_error          the connection to the controller failed
 9     camera_error        the frame source failed
+10    control_error       the control step failed (a corner's ray misses the target plane)
 130   interrupted         Ctrl-C
 ====  ==================  ==================================================
 """
@@ -50,7 +51,8 @@ from .target import Plate
 
 EXIT_CODES = {
     "converged": 0, "bad_input": 2, "not_converged": 3, "features_lost": 4, "command_refused": 5,
-    "controller_silent": 6, "stale_pose": 7, "link_error": 8, "camera_error": 9, "interrupted": 130,
+    "controller_silent": 6, "stale_pose": 7, "link_error": 8, "camera_error": 9, "control_error": 10,
+    "interrupted": 130,
 }
 DEFAULT_CONFIG = CONFIG_DIR / "cell.yaml"
 
@@ -445,6 +447,48 @@ def summarize(events: list[dict], settings: ServoSettings, reason: str, paper_it
     }
 
 
+class _Stop(Exception):
+    """Internal: the loop ends for ``reason`` (a key of EXIT_CODES)."""
+
+    def __init__(self, reason: str, message: str):
+        super().__init__(message)
+        self.reason = reason
+
+
+def _observe(world: World, writer, k: int, clock) -> tuple[dict, Any]:
+    """Grab, detect, record the frame: the event's first part and the detection."""
+    t0 = clock()
+    frame = world.source.grab()
+    t1 = clock()
+    exposed = world.exposure_started()
+    frame_ms = _ms(exposed, t1) if exposed is not None and t0 <= exposed <= t1 else 0.0
+    det = world.detector.detect(frame.image)
+    t2 = clock()
+    rel = writer.write_frame(k, frame.image)
+    ms = {"frame": frame_ms, "grab": _ms(t0, t1) - frame_ms, "detect": _ms(t1, t2), "record": _ms(t2, clock())}
+    return {"frame": rel, "frame_index": frame.index, "frame_t_s": frame.t_s, "detection": detection_record(det),
+            "ms": ms}, det
+
+
+def _send(world: World, target: np.ndarray, ms: dict, clock):
+    """Send the flange target and wait for its acknowledgement; fills the link timings."""
+    sent_at: list[float | None] = [None]
+    t0 = clock()
+    ack = _move(world.link, target, lambda: sent_at.__setitem__(0, clock()))
+    ms["link"] = _ms(t0, clock())
+    # A link that cannot say when its command was out: the whole exchange (send, motion,
+    # acknowledgement) counts as "send", an upper bound on the software's part.
+    ms["send"] = _ms(t0, sent_at[0]) if sent_at[0] is not None else ms["link"]
+    ms["wait"] = ms["link"] - ms["send"]
+    return ack
+
+
+def _step_record(step: Step) -> dict:
+    return {"f_px": step.f_px, "f_plan_px": step.f_plan_px, "fdot_plan_px": step.fdot_plan_px, "e_px": step.e_px,
+            "e_norm_px": float(np.linalg.norm(step.e_px)), "e_final_px": step.e_final_norm_px, "Z_m": step.Z_m,
+            "V": step.V, "b_T_c": step.b_T_c, "b_T_c_target": step.b_T_c_target, "b_T_f_target": step.b_T_f_target}
+
+
 def run_servo(cfg: CellConfig, world: World, writer, on_iteration: Callable[[dict], None] = lambda e: None,
               clock: Callable[[], float] = time.perf_counter) -> Outcome:
     """Drive the loop until convergence or a stop; every iteration is on disk before the next command.
@@ -454,100 +498,80 @@ def run_servo(cfg: CellConfig, world: World, writer, on_iteration: Callable[[dic
     """
     s = cfg.servo
     law = make_controller(s)
-    f_T_c = cfg.robot.f_T_c
     events: list[dict] = []
     plan: Plan | None = None
     streak = 0
     t_start = clock()
-    reason, message = "not_converged", f"no convergence within {s.max_iterations} iterations"
-    state = None
 
     def finish(ev: dict) -> None:
-        writer.append(ev)
+        writer.append(ev)  # on disk before anything else happens
         events.append(ev)
         on_iteration(ev)
 
+    def iteration(k: int, state, interrupted: "_DeferredSigint"):
+        nonlocal plan, streak
+        ev: dict[str, Any] = {"k": k, "t_s": clock() - t_start, "state": "tracking", "sent": False,
+                              "pose": state_record(state)}
+        obs, det = _observe(world, writer, k, clock)
+        ev.update(obs)
+        ms = ev["ms"]
+        if det.corners_px is None:
+            ev["state"] = "features_lost"
+            finish(ev)
+            raise _Stop("features_lost", f"frame {k}: plate not found ({det.reason})")
+        f = np.asarray(det.corners_px, float).reshape(8)
+        ev["min_border_px"] = float(np.min(cfg.camera.border_distance_px(f.reshape(4, 2))))
+        if plan is None:  # planned once, from the first detection (section 3)
+            plan = plan_for(s, f, world.fd_px)
+        t0 = clock()
+        try:
+            step = servo_step(k, f, np.asarray(state.b_T_f), plan=plan, law=law, camera=cfg.camera,
+                              f_T_c=cfg.robot.f_T_c, settings=s, b_T_o=world.b_T_o)
+        except ValueError as exc:
+            ev.update(state="control_error", error={"kind": type(exc).__name__, "message": str(exc)})
+            finish(ev)
+            raise _Stop("control_error", f"iteration {k}: {exc}") from None
+        ms["control"] = _ms(t0, clock())
+        ev.update(_step_record(step))
+        streak = streak + 1 if step.e_final_norm_px < s.threshold_px else 0
+        if streak >= s.consecutive:
+            ev["state"] = "converged"
+            ms["software"] = ms["grab"] + ms["detect"] + ms["control"]
+            finish(ev)
+            raise _Stop("converged", f"|f - fd| < {s.threshold_px} px for {s.consecutive} frames")
+        ev["state"] = "tracking" if k < s.plan_steps else "holding"
+        if interrupted.requested:  # Ctrl-C while this frame was processed: do not send
+            ev["state"] = "interrupted"
+            finish(ev)
+            raise KeyboardInterrupt
+        try:
+            ack = _send(world, step.b_T_f_target, ms, clock)
+        except BaseException as exc:  # the failed iteration is recorded, then the run stops
+            ev.update(state=_classify(exc), error={"kind": type(exc).__name__, "message": str(exc)})
+            finish(ev)
+            raise
+        ev.update(sent=True, ack=state_record(ack))
+        ms["software"] = ms["grab"] + ms["detect"] + ms["control"] + ms["send"]
+        finish(ev)
+        return ack
+
+    reason, message = "not_converged", f"no convergence within {s.max_iterations} iterations"
     with _DeferredSigint() as interrupted:
         try:
             state = world.link.read_state()
-            for k in range(s.max_iterations + 1):
+            for k in range(s.max_iterations):
                 if interrupted.requested:
                     raise KeyboardInterrupt
-                if k == s.max_iterations:
-                    break
                 if clock() - t_start > s.timeout_s:
-                    reason, message = "not_converged", f"timeout after {s.timeout_s} s"
+                    message = f"timeout after {s.timeout_s} s"
                     break
-                ev: dict[str, Any] = {"k": k, "t_s": clock() - t_start, "state": "tracking", "sent": False,
-                                      "pose": state_record(state)}
-                t0 = clock()
-                frame = world.source.grab()
-                t1 = clock()
-                exposed = world.exposure_started()
-                frame_ms = _ms(exposed, t1) if exposed is not None and t0 <= exposed <= t1 else 0.0
-                det = world.detector.detect(frame.image)
-                t2 = clock()
-                ev["frame"] = writer.write_frame(k, frame.image)
-                ev.update(frame_index=frame.index, frame_t_s=frame.t_s, detection=detection_record(det))
-                t3 = clock()
-                ms = {"frame": frame_ms, "grab": _ms(t0, t1) - frame_ms, "detect": _ms(t1, t2), "record": _ms(t2, t3)}
-                ev["ms"] = ms
-                if det.corners_px is None:
-                    ev["state"] = "features_lost"
-                    finish(ev)
-                    reason, message = "features_lost", f"frame {k}: plate not found ({det.reason})"
-                    break
-                f = np.asarray(det.corners_px, float).reshape(8)
-                ev["min_border_px"] = float(np.min(cfg.camera.border_distance_px(f.reshape(4, 2))))
-                if plan is None:
-                    plan = plan_for(s, f, world.fd_px)
-                t4 = clock()
-                step = servo_step(k, f, np.asarray(state.b_T_f), plan=plan, law=law, camera=cfg.camera, f_T_c=f_T_c,
-                                  settings=s, b_T_o=world.b_T_o)
-                t5 = clock()
-                ms["control"] = _ms(t4, t5)
-                ev.update(f_px=step.f_px, f_plan_px=step.f_plan_px, fdot_plan_px=step.fdot_plan_px, e_px=step.e_px,
-                          e_norm_px=float(np.linalg.norm(step.e_px)), e_final_px=step.e_final_norm_px, Z_m=step.Z_m,
-                          V=step.V, b_T_c=step.b_T_c, b_T_c_target=step.b_T_c_target, b_T_f_target=step.b_T_f_target)
-                streak = streak + 1 if step.e_final_norm_px < s.threshold_px else 0
-                if streak >= s.consecutive:
-                    ev["state"] = "converged"
-                    ms["software"] = ms["grab"] + ms["detect"] + ms["control"]
-                    finish(ev)
-                    reason, message = "converged", f"|f - fd| < {s.threshold_px} px for {s.consecutive} frames"
-                    break
-                ev["state"] = "tracking" if k < s.plan_steps else "holding"
-                if interrupted.requested:  # Ctrl-C while this frame was processed: do not send
-                    ev["state"] = "interrupted"
-                    finish(ev)
-                    raise KeyboardInterrupt
-                sent_at = [None]
-                try:
-                    t6 = clock()
-                    sent = _move(world.link, step.b_T_f_target, lambda: sent_at.__setitem__(0, clock()))
-                    t7 = clock()
-                except BaseException as exc:  # record the failed iteration, then stop below
-                    ev["error"] = {"kind": type(exc).__name__, "message": str(exc)}
-                    ev["state"] = _classify(exc)
-                    finish(ev)
-                    raise
-                ev["sent"] = True
-                ev["ack"] = state_record(sent)
-                ms["link"] = _ms(t6, t7)
-                # Without the link's word on when the command was out, the whole exchange
-                # (send + motion + acknowledgement) counts as "send": an upper bound.
-                ms["send"] = _ms(t6, sent_at[0]) if sent_at[0] is not None else ms["link"]
-                ms["wait"] = ms["link"] - ms["send"]
-                ms["software"] = ms["grab"] + ms["detect"] + ms["control"] + ms["send"]
-                finish(ev)
-                state = sent
-        except BaseException as exc:  # noqa: BLE001 - every stop is recorded, Ctrl-C included
-            reason = _classify(exc)
-            message = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
-            if isinstance(exc, KeyboardInterrupt):
-                message = "interrupted by the operator (Ctrl-C); no command sent after it"
-            if not isinstance(exc, (KeyboardInterrupt, Exception)):
-                raise
+                state = iteration(k, state, interrupted)
+        except _Stop as stop:
+            reason, message = stop.reason, str(stop)
+        except KeyboardInterrupt:
+            reason, message = "interrupted", "interrupted by the operator (Ctrl-C); no command sent after it"
+        except Exception as exc:  # noqa: BLE001 - link and camera failures end the run, recorded
+            reason, message = _classify(exc), f"{type(exc).__name__}: {exc}"
     stop_error = _tell_stop(world.link)
     summary = summarize(events, s, reason, cfg.experiment.paper_iterations if cfg.experiment else None)
     if stop_error:
@@ -829,7 +853,7 @@ def servo_cmd(
     --scenario test5|test6 picks the simulated cell's experiment (Table 6). Prints
     the run folder. Exit codes: 0 converged, 2 bad input, 3 not converged (step limit
     or timeout), 4 features lost, 5 command refused, 6 controller silent, 7 stale
-    pose, 8 link error, 9 camera error, 130 interrupted (Ctrl-C).
+    pose, 8 link error, 9 camera error, 10 control error, 130 interrupted (Ctrl-C).
     """
     import typer
 
