@@ -870,8 +870,10 @@ def servo_cmd(
         outcome, _ = servo(cfg, out_root=out)
     except ConfigError as exc:
         fail(str(exc))
-    except (LinkError, FrameSourceError, OSError) as exc:  # before the first frame: nothing moved
+    except (LinkError, FrameSourceError) as exc:  # before the first frame: nothing moved
         fail(f"cannot start the cell: {type(exc).__name__}: {exc}", code=EXIT_CODES[_classify(exc)])
+    except OSError as exc:  # e.g. the output folder cannot be written
+        fail(f"{type(exc).__name__}: {exc}")
     except KeyboardInterrupt:
         fail("interrupted before the run started", code=EXIT_CODES["interrupted"])
     raise typer.Exit(outcome.exit_code)
