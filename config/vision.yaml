@@ -10,6 +10,10 @@ segmentation:
   scale: 0.5
   # Gaussian filter before Otsu, sigma in px of the downscaled image (0 = off).
   gaussian_sigma_px: 0.8
+  # When no blob matches, binarize again at thresholds moved from Otsu's toward a
+  # second Otsu threshold of the plate side's pixels by these fractions (strong
+  # illumination gradients split the background itself); [] = never.
+  retry_levels: [0.5, 1.0]
   # Blobs smaller than this (full-resolution px^2) are not inspected.
   min_area_px: 400
   # At most this many of the largest blobs are described (the rest are specks).

@@ -55,6 +55,7 @@ class PipelineParams:
     polarity: str = "auto"
     scale: float = 0.5
     gaussian_sigma_px: float = 0.8
+    retry_levels: tuple[float, ...] = (0.5, 1.0)
     min_area_px: float = 400.0
     max_blobs: int = 40
     min_solidity: float = 0.95
@@ -83,7 +84,7 @@ class PipelineParams:
 
 
 _SECTIONS = {
-    "segmentation": ("polarity", "scale", "gaussian_sigma_px", "min_area_px", "max_blobs"),
+    "segmentation": ("polarity", "scale", "gaussian_sigma_px", "retry_levels", "min_area_px", "max_blobs"),
     "match": ("min_solidity", "min_quad_fit", "min_convexity", "rectangularity_tol", "circularity_rel_tol",
               "aspect_log_tol", "ambiguity_area_ratio", "tracking_ambiguity_cost", "near_match_widen"),
     "corners": ("harris_window_px", "harris_block_px", "harris_ksize", "harris_k", "harris_min_ratio",
@@ -109,6 +110,7 @@ def load_params(path: str | Path | None = None) -> PipelineParams:
         polarity=seg.str("polarity", d.polarity, choices=("dark", "bright", "auto")),
         scale=seg.num("scale", d.scale, positive=True, hi=1.0),
         gaussian_sigma_px=seg.num("gaussian_sigma_px", d.gaussian_sigma_px, nonneg=True, hi=10.0),
+        retry_levels=_fractions(seg, "retry_levels", d.retry_levels),
         min_area_px=seg.num("min_area_px", d.min_area_px, positive=True),
         max_blobs=seg.int("max_blobs", d.max_blobs, lo=1),
         min_solidity=mat.num("min_solidity", d.min_solidity, lo=0.0, hi=1.0),
@@ -135,6 +137,15 @@ def load_params(path: str | Path | None = None) -> PipelineParams:
         tie_deg=order.num("tie_deg", d.tie_deg, nonneg=True, hi=45.0),
         square_max_aspect=order.num("square_max_aspect", d.square_max_aspect, lo=1.0),
     )
+
+
+def _fractions(sec: Section, key: str, default: tuple[float, ...]) -> tuple[float, ...]:
+    if not sec.has(key):
+        return default if key not in sec.data else ()
+    values = sec.vector(key)
+    if any(not 0 < v <= 1 for v in values):
+        raise sec.error(key, list(values), "every level must lie in (0, 1]")
+    return values
 
 
 # ----------------------------------------------------------------------------- values
@@ -208,11 +219,28 @@ def gaussian_filter(grey: np.ndarray, sigma_px: float) -> np.ndarray:
     return cv2.GaussianBlur(grey, (0, 0), sigma_px)
 
 
-def binarize_otsu(grey: np.ndarray, polarity: str) -> np.ndarray:
-    """Otsu threshold; the plate's side ('dark' or 'bright') becomes 255."""
+def binarize_otsu(grey: np.ndarray, polarity: str, threshold: float | None = None) -> tuple[np.ndarray, float]:
+    """Otsu threshold (or the given one); the plate's side ('dark' or 'bright') becomes 255.
+    Returns the binary image and the threshold used."""
     mode = cv2.THRESH_BINARY_INV if polarity == "dark" else cv2.THRESH_BINARY
-    _, binary = cv2.threshold(grey, 0, 255, mode | cv2.THRESH_OTSU)
-    return binary
+    if threshold is None:
+        t, binary = cv2.threshold(grey, 0, 255, mode | cv2.THRESH_OTSU)
+    else:
+        t, binary = cv2.threshold(grey, threshold, 255, mode)
+    return binary, float(t)
+
+
+def retry_thresholds(grey: np.ndarray, binary: np.ndarray, otsu: float, levels: tuple[float, ...]) -> list[float]:
+    """Thresholds moved from Otsu's toward a second Otsu threshold computed over the
+    plate side's pixels alone, by each fraction in ``levels``. Under an illumination
+    gradient Otsu's threshold can split the background itself, whose darker end then
+    swallows the plate; the second threshold separates the plate from that end."""
+    side = grey[binary > 0].reshape(-1, 1)
+    if side.size < 2:
+        return []
+    mode = cv2.THRESH_BINARY | cv2.THRESH_OTSU
+    t2, _ = cv2.threshold(side, 0, 255, mode)
+    return [otsu + f * (float(t2) - otsu) for f in levels]
 
 
 def label_blobs(binary: np.ndarray, min_area: float, max_blobs: int) -> list[np.ndarray]:
@@ -257,7 +285,8 @@ def fit_quad_sides(contour: np.ndarray, quad: np.ndarray) -> np.ndarray | None:
     points along its middle and intersecting the lines. The lines run through the
     middle of the pixel staircase, so the quad's area matches the contour's even for
     thin, slanted blobs (an inscribed quad loses several percent there)."""
-    pts = contour.reshape(-1, 2).astype(float)
+    pts = contour.reshape(-1, 2)
+    pts = pts[:: max(len(pts) // 240, 1)].astype(float)   # a few hundred points fit as well as all
     a, b = quad, np.roll(quad, -1, axis=0)
     L = np.hypot(*(b - a).T)
     if np.any(L < 1e-6):
@@ -398,16 +427,14 @@ def harris_corners(grey: np.ndarray, coarse_px: np.ndarray, p: PipelineParams) -
 
 
 def _line_intersections(lines: np.ndarray) -> np.ndarray | None:
-    """Corner k = side k-1 x side k, lines as (n_x, n_y, c) with n . x = c."""
-    out = np.empty((4, 2))
-    for k in range(4):
-        a, b = lines[k - 1], lines[k]
-        A = np.array([a[:2], b[:2]])
-        det = np.linalg.det(A)
-        if abs(det) < 1e-6:
-            return None
-        out[k] = np.linalg.solve(A, [a[2], b[2]])
-    return out
+    """Corner k = side k-1 x side k, lines (4, 3) as (n_x, n_y, c) with n . x = c."""
+    a, b = np.roll(lines, 1, axis=0), lines
+    det = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
+    if np.any(np.abs(det) < 1e-6):
+        return None
+    x = (a[:, 2] * b[:, 1] - a[:, 1] * b[:, 2]) / det
+    y = (a[:, 0] * b[:, 2] - a[:, 2] * b[:, 0]) / det
+    return np.stack([x, y], axis=1)
 
 
 def refine_corners(grey: np.ndarray, corners_px: np.ndarray, dark: bool, p: PipelineParams,
@@ -424,9 +451,11 @@ def refine_corners(grey: np.ndarray, corners_px: np.ndarray, dark: bool, p: Pipe
     P = np.asarray(corners_px, dtype=float)
     start = P.copy()
     d = np.arange(-p.edge_half_px, p.edge_half_px + 1e-9, 0.5)
-    n = p.edge_samples
-    q = max(n // 4, 1)
-    for _ in range(passes):
+    for k_pass in range(passes):
+        last = k_pass == passes - 1
+        # Early passes only re-centre the profiles: a few per side are enough.
+        n = p.edge_samples if last else max(p.edge_samples // 3, 8)
+        q = max(n // 4, 1)
         a, b = P, np.roll(P, -1, axis=0)
         L = np.hypot(*(b - a).T)
         if np.any(L < 4 * p.edge_margin_px + 4):
@@ -442,8 +471,10 @@ def refine_corners(grey: np.ndarray, corners_px: np.ndarray, dark: bool, p: Pipe
         ok &= inside_img.all(axis=2)
         edge = base + off[:, :, None] * nrm[:, None, :]
         lines, good = _fit_lines(edge, ok, p.edge_max_residual_px)
-        if lines is None or np.any(good[:, :q].mean(axis=1) < p.edge_min_inliers) \
-                or np.any(good[:, -q:].mean(axis=1) < p.edge_min_inliers):
+        if lines is None:
+            return None
+        if last and (np.any(good[:, :q].mean(axis=1) < p.edge_min_inliers)
+                     or np.any(good[:, -q:].mean(axis=1) < p.edge_min_inliers)):
             return None
         new = _line_intersections(lines)
         if new is None:
@@ -472,23 +503,13 @@ def bilinear(img: np.ndarray, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray,
 
 def _crossings(prof: np.ndarray, d: np.ndarray, dark: bool) -> tuple[np.ndarray, np.ndarray]:
     """For profiles (..., n, m): the offset (along d) of each profile's edge, and whether
-    it is a good edge (plate-to-background contrast with the right sign, at least half
-    the side's median contrast, a 50 % crossing inside the profile)."""
-    m = prof.shape[-1]
+    it is a good edge (plate-to-background contrast with the right sign and at least
+    half the side's mean contrast; the line fit rejects the rest)."""
     inside = prof[..., :2].mean(axis=-1)
     outside = prof[..., -2:].mean(axis=-1)
     contrast = (outside - inside) if dark else (inside - outside)
-    med = np.median(contrast, axis=-1, keepdims=True)
-    ok = contrast > 0.5 * np.maximum(med, 1e-6)
-    s = prof - (0.5 * (inside + outside))[..., None]
-    if not dark:
-        s = -s
-    # s rises through zero from plate (negative) to background (positive).
-    cross = (s[..., :-1] < 0) & (s[..., 1:] >= 0)
-    centre = (m - 2) / 2.0
-    dist = np.where(cross, np.abs(np.arange(m - 1) - centre), np.inf)
-    j = np.argmin(dist, axis=-1)
-    ok &= np.isfinite(np.take_along_axis(dist, j[..., None], axis=-1)[..., 0])
+    typical = contrast.mean(axis=-1, keepdims=True)
+    ok = contrast > 0.5 * np.maximum(typical, 1e-6)
     # The edge position from the area under the normalised profile (the plate's share
     # of each sample): unbiased for a box-sampled (anti-aliased) and symmetrically
     # blurred edge, where the 50 % crossing of interpolated samples is off by up to
@@ -527,10 +548,18 @@ def _fit_lines(pts: np.ndarray, ok: np.ndarray, max_res: float) -> tuple[np.ndar
 
 def rotation_deg(labelled: np.ndarray, ref: np.ndarray) -> float:
     """In-plane rotation (deg, positive = clockwise on screen) taking ref's labelling to labelled's."""
-    a = labelled - labelled.mean(axis=0)
+    return float(_rotations_deg(labelled[None], ref)[0])
+
+
+def _rotations_deg(labellings: np.ndarray, ref: np.ndarray) -> np.ndarray:
+    """rotation_deg for a stack of labellings (k, 4, 2): circular mean of the corner-angle changes."""
+    a = labellings - labellings.mean(axis=1, keepdims=True)
     b = ref - ref.mean(axis=0)
-    ang = np.arctan2(a[:, 1], a[:, 0]) - np.arctan2(b[:, 1], b[:, 0])
-    return float(np.degrees(np.arctan2(np.sin(ang).sum(), np.cos(ang).sum())))
+    ang = np.arctan2(a[..., 1], a[..., 0]) - np.arctan2(b[:, 1], b[:, 0])[None, :]
+    return np.degrees(np.arctan2(np.sin(ang).sum(axis=1), np.cos(ang).sum(axis=1)))
+
+
+_SHIFTS = np.array([[(i + k) % 4 for i in range(4)] for k in range(4)])   # row k: roll by -k
 
 
 def order_first(quad: np.ndarray, ref_corners: np.ndarray, is_square: bool, tie_deg: float) -> np.ndarray:
@@ -539,29 +568,28 @@ def order_first(quad: np.ndarray, ref_corners: np.ndarray, is_square: bool, tie_
     them), the one with the smallest in-plane rotation from the reference labelling.
     Ties (within tie_deg) go to the clockwise (positive) rotation."""
     q = clockwise(quad)
-    shifts = range(4)
+    shifts = np.arange(4)
     if not is_square:
-        ref_short_first = _side_pairs(ref_corners)[0] < _side_pairs(ref_corners)[1]
-        shifts = [k for k in range(4) if (_side_pairs(np.roll(q, -k, axis=0))[0]
-                                          < _side_pairs(np.roll(q, -k, axis=0))[1]) == ref_short_first]
-    options = [(rotation_deg(np.roll(q, -k, axis=0), ref_corners), k) for k in shifts]
-    best = min(abs(r) for r, _ in options)
-    near = [(r, k) for r, k in options if abs(r) <= best + tie_deg]
-    r, k = max(near)
-    return np.roll(q, -k, axis=0)
+        ref_short_first = _short_first(ref_corners)
+        # Shifting by one swaps which pair of opposite sides comes first.
+        shifts = shifts[(shifts % 2 == 0) == (_short_first(q) == ref_short_first)]
+    rot = _rotations_deg(q[_SHIFTS[shifts]], ref_corners)
+    near = np.abs(rot) <= np.abs(rot).min() + tie_deg
+    k = shifts[near][int(np.argmax(rot[near]))]
+    return q[_SHIFTS[k]]
 
 
-def _side_pairs(c: np.ndarray) -> tuple[float, float]:
-    """Lengths of sides 1-2 + 3-4 and of sides 2-3 + 4-1."""
-    s = np.hypot(*(np.roll(c, -1, axis=0) - c).T)
-    return float(s[0] + s[2]), float(s[1] + s[3])
+def _short_first(c: np.ndarray) -> bool:
+    """Whether sides 1-2 and 3-4 are together shorter than sides 2-3 and 4-1."""
+    s = np.hypot(*(c[[1, 2, 3, 0]] - c).T)
+    return bool(s[0] + s[2] < s[1] + s[3])
 
 
 def order_tracking(quad: np.ndarray, prev: np.ndarray) -> np.ndarray:
     """Later frames: the cyclic labelling nearest the previous frame's corners."""
     q = clockwise(quad)
-    k = min(range(4), key=lambda s: float(np.sum((np.roll(q, -s, axis=0) - prev) ** 2)))
-    return np.roll(q, -k, axis=0)
+    k = int(np.argmin(((q[_SHIFTS] - prev[None]) ** 2).sum(axis=(1, 2))))
+    return q[_SHIFTS[k]]
 
 
 def order_reference(quad: np.ndarray) -> np.ndarray:
@@ -579,27 +607,43 @@ def to_full_res(pts_seg: np.ndarray, scale: float) -> np.ndarray:
 
 # ----------------------------------------------------------------------------- detector
 
-def _segment(grey: np.ndarray, p: PipelineParams, polarity: str, times: dict | None = None) -> list[Blob]:
-    t = time.perf_counter()
+class _Laps:
+    """Per-stage wall time (ms), accumulated over retries."""
 
-    def lap(name: str) -> None:
-        nonlocal t
+    def __init__(self, times: dict[str, float] | None):
+        self.times = times
+        self.t = time.perf_counter()
+
+    def __call__(self, name: str) -> None:
         now = time.perf_counter()
-        if times is not None:
-            times[name] = times.get(name, 0.0) + (now - t) * 1e3
-        t = now
+        if self.times is not None:
+            self.times[name] = self.times.get(name, 0.0) + (now - self.t) * 1e3
+        self.t = now
 
+
+def _prepare(grey: np.ndarray, p: PipelineParams, lap: _Laps) -> np.ndarray:
     small = downscale(grey, p.scale)
     lap("downscale")
     small = gaussian_filter(small, p.gaussian_sigma_px)
     lap("filter")
-    binary = binarize_otsu(small, polarity)
+    return small
+
+
+def _blobs(small: np.ndarray, p: PipelineParams, polarity: str, lap: _Laps,
+           threshold: float | None = None) -> tuple[list[Blob], np.ndarray, float]:
+    binary, t = binarize_otsu(small, polarity, threshold)
     lap("binarize")
     contours = label_blobs(binary, p.min_area_px * p.scale**2, p.max_blobs)
     lap("label")
     blobs = [describe(c, binary.shape) for c in contours]
     lap("describe")
-    return blobs
+    return blobs, binary, t
+
+
+def _segment(grey: np.ndarray, p: PipelineParams, polarity: str, times: dict | None = None) -> list[Blob]:
+    """Blobs of the Otsu segmentation (downscale, filter, binarize, label, describe)."""
+    lap = _Laps(times)
+    return _blobs(_prepare(grey, p, lap), p, polarity, lap)[0]
 
 
 class Detector:
@@ -684,7 +728,9 @@ class Detector:
         grey = to_grey(image_bgr)
         times["grey"] = (time.perf_counter() - t0) * 1e3
         pol = self.reference.polarity
-        blobs = _segment(grey, p, pol, times)
+        lap = _Laps(times)
+        small = _prepare(grey, p, lap)
+        blobs, binary, otsu = _blobs(small, p, pol, lap)
 
         def done(reason: str | None, blob: Blob | None = None, corners: np.ndarray | None = None) -> Detection:
             ms = (time.perf_counter() - t0) * 1e3
@@ -702,6 +748,16 @@ class Detector:
             prev_a = self._prev_area * p.scale**2
         blob, reason = select_blob(blobs, self.reference.blob, p, prev_c, prev_a)
         times["match"] = (time.perf_counter() - t) * 1e3
+        if reason == NO_MATCH and p.retry_levels:
+            # Only when nothing matched: an ambiguous or cut-off verdict stands.
+            for th in retry_thresholds(small, binary, otsu, p.retry_levels):
+                lap.t = time.perf_counter()
+                retry, _, _ = _blobs(small, p, pol, lap, th)
+                t = time.perf_counter()
+                blob, reason = select_blob(retry, self.reference.blob, p, prev_c, prev_a)
+                times["match"] += (time.perf_counter() - t) * 1e3
+                if reason != NO_MATCH:
+                    break
         if blob is None:
             return done(reason, None)
         t = time.perf_counter()

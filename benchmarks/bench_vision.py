@@ -1,0 +1,193 @@
+"""Vision pipeline speed on 1024 x 576 frames (Table 5 camera), one thread, per step,
+against a scikit-image version of the same steps in the same run.
+
+Frames: the seeded test scenes of tests/vision_scenes.py (webcam camera, dark and
+bright plates, all nuisance families, distractors). Each frame is detected as a
+first frame (no previous correspondence: the slower case) and the median over
+repeats is taken per frame; the figure is the median over frames.
+"""
+
+from __future__ import annotations
+
+import math
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "tests"))
+
+from vision import pipeline as vp  # noqa: E402
+from vision.pipeline import Detector, load_params  # noqa: E402
+from vision_scenes import corner_errors_px, reference_image, rendered  # noqa: E402
+
+REPEATS = 7
+
+
+# ----------------------------------------------------------------------------- scikit-image version
+
+def skimage_detect(image_bgr: np.ndarray, det: Detector, p: vp.PipelineParams):
+    """The same steps with scikit-image / scipy.ndimage: grey, downscale, Gaussian, Otsu,
+    hole filling, labelling, region descriptors (area, central moments, solidity,
+    minimum bounding rectangle by rotating the hull), matching by the same gates,
+    Harris on the matched blob's ROI with sub-pixel refinement (corner_subpix).
+    Returns (corners (4, 2) or None, {step: ms})."""
+    from scipy import ndimage
+    from skimage import color, feature, filters, measure, transform
+
+    ms: dict[str, float] = {}
+    t = time.perf_counter()
+
+    def lap(name):
+        nonlocal t
+        now = time.perf_counter()
+        ms[name] = (now - t) * 1e3
+        t = now
+
+    grey = color.rgb2gray(image_bgr[:, :, ::-1])
+    lap("grey")
+    small = transform.rescale(grey, p.scale, anti_aliasing=False, order=1) if p.scale != 1 else grey
+    small = transform.downscale_local_mean(grey, (round(1 / p.scale), round(1 / p.scale))) if p.scale < 1 else small
+    lap("downscale")
+    small = filters.gaussian(small, p.gaussian_sigma_px)
+    lap("filter")
+    th = filters.threshold_otsu(small)
+    binary = small < th if det.reference.polarity == "dark" else small > th
+    lap("binarize")
+    filled = ndimage.binary_fill_holes(binary)
+    labels = measure.label(filled, connectivity=2)
+    lap("label")
+    H, W = labels.shape
+    blobs = []
+    for r in measure.regionprops(labels):
+        if r.area < p.min_area_px * p.scale**2:
+            continue
+        mu = r.moments_central
+        circ = 2 * math.pi * (mu[2, 0] + mu[0, 2]) / r.area**2 - 1
+        hull = _hull(r.coords[:, ::-1].astype(float))
+        rw, rh = _min_rect(hull)
+        contour = measure.find_contours(np.pad(r.image, 1).astype(float), 0.5)[0][:, ::-1] - 1
+        contour += [r.bbox[1], r.bbox[0]]
+        quad = measure.approximate_polygon(contour, tolerance=max(1.0, 0.02 * r.perimeter))[:-1]
+        qf = 0.0
+        if len(quad) == 4:
+            qa = _area(quad)
+            qf = min(qa, r.area) / max(qa, r.area)
+        minr, minc, maxr, maxc = r.bbox
+        blobs.append(vp.Blob(contour=contour, area=float(r.area), centroid=(r.centroid[1], r.centroid[0]),
+                             rectangularity=min(r.area / max(rw * rh, 1e-9), 1.0), circularity=circ,
+                             aspect=max(rw, rh) / max(min(rw, rh), 1e-9), solidity=r.solidity, convexity=1.0,
+                             quad_fit=qf, quad=vp.clockwise(quad) if len(quad) == 4 else None,
+                             touches_border=minr == 0 or minc == 0 or maxr == H or maxc == W, shape_hw=(H, W)))
+    lap("describe")
+    ref = det.reference.blob
+    cands = sorted((b for b in blobs if not b.touches_border and vp.matches_reference(b, ref, p)),
+                   key=lambda b: -b.area)
+    lap("match")
+    if not cands:
+        return None, ms
+    coarse = vp.to_full_res(cands[0].quad, p.scale)
+    lo = np.maximum(np.floor(coarse.min(axis=0)).astype(int) - 8, 0)
+    hi = np.minimum(np.ceil(coarse.max(axis=0)).astype(int) + 9, [grey.shape[1], grey.shape[0]])
+    roi = grey[lo[1]:hi[1], lo[0]:hi[0]]
+    R = feature.corner_harris(roi, k=p.harris_k, sigma=1.0)
+    peaks = feature.corner_peaks(R, min_distance=5, threshold_rel=0.02)
+    if len(peaks) < 4:
+        return None, ms
+    # The peak nearest each coarse corner, refined to sub-pixel.
+    near = np.array([peaks[np.argmin(np.hypot(*(peaks[:, ::-1] + lo - c).T))] for c in coarse])
+    sub = feature.corner_subpix(roi, near, window_size=13)
+    lap("corners")
+    if np.any(np.isnan(sub)):
+        return None, ms
+    corners = vp.order_first(sub[:, ::-1] + lo, det.reference.corners_px, det.reference.is_square, p.tie_deg)
+    lap("order")
+    return corners, ms
+
+
+def _hull(pts: np.ndarray) -> np.ndarray:
+    from scipy.spatial import ConvexHull
+    return pts[ConvexHull(pts).vertices]
+
+
+def _min_rect(hull: np.ndarray) -> tuple[float, float]:
+    """Sides of the minimum-area bounding rectangle (rotating the hull onto each edge)."""
+    e = np.roll(hull, -1, axis=0) - hull
+    ang = np.arctan2(e[:, 1], e[:, 0])
+    c, s = np.cos(ang), np.sin(ang)
+    x = hull[:, 0][None, :] * c[:, None] + hull[:, 1][None, :] * s[:, None]
+    y = -hull[:, 0][None, :] * s[:, None] + hull[:, 1][None, :] * c[:, None]
+    w, h = np.ptp(x, axis=1) + 1, np.ptp(y, axis=1) + 1
+    k = int(np.argmin(w * h))
+    return float(w[k]), float(h[k])
+
+
+def _area(poly: np.ndarray) -> float:
+    x, y = poly[:, 0], poly[:, 1]
+    return 0.5 * abs(float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))))
+
+
+# ----------------------------------------------------------------------------- the benchmark
+
+def _median_stage(runs: list[dict[str, float]], stages) -> dict[str, float]:
+    return {k: statistics.median(r.get(k, 0.0) for r in runs) for k in stages}
+
+
+def main() -> None:
+    cv2.setNumThreads(1)
+    p = load_params()
+    scenes = [(s, img) for s, img in rendered() if s.camera == "webcam" and s.expect_found]
+    dets = {b: Detector.from_reference(reference_image("webcam", b), p) for b in (False, True)}
+    print(f"{len(scenes)} frames of 1024 x 576 px (Table 5 camera), cv2.setNumThreads(1), "
+          f"median of {REPEATS} repeats per frame")
+
+    ours, ours_track, stage_runs, errs, found = [], [], [], [], 0
+    for s, img in scenes:
+        det = dets[s.bright]
+        times = []
+        for _ in range(REPEATS):
+            det.reset()
+            d = det.detect(img)
+            times.append(d.ms)
+            stage_runs.append(d.stage_ms)
+        ours.append(statistics.median(times))
+        track = [det.detect(img).ms for _ in range(REPEATS)]  # the previous frame is this one
+        ours_track.append(statistics.median(track))
+        if d.found:
+            found += 1
+            errs.extend(corner_errors_px(d.corners_px, s.truth_px))
+    med = statistics.median(ours)
+    print(f"ours (OpenCV): median {med:.2f} ms/frame (p95 {np.percentile(ours, 95):.2f}), "
+          f"tracking frames {statistics.median(ours_track):.2f} ms; found {found}/{len(scenes)}, "
+          f"corner error median {np.median(errs):.3f} px, p95 {np.percentile(errs, 95):.3f} px")
+    print("  per step (median ms): " + ", ".join(f"{k} {v:.3f}" for k, v in _median_stage(stage_runs, vp.STAGES).items()))
+
+    sk, sk_runs, sk_errs, sk_found = [], [], [], 0
+    for s, img in scenes[: max(len(scenes) // 2, 1)]:
+        det = dets[s.bright]
+        times = []
+        for _ in range(3):
+            t0 = time.perf_counter()
+            corners, ms = skimage_detect(img, det, p)
+            times.append((time.perf_counter() - t0) * 1e3)
+            sk_runs.append(ms)
+        sk.append(statistics.median(times))
+        if corners is not None:
+            e = corner_errors_px(corners, s.truth_px)
+            if e.max() < 5:
+                sk_found += 1
+                sk_errs.extend(e)
+    sk_med = statistics.median(sk)
+    print(f"scikit-image, same steps: median {sk_med:.2f} ms/frame on {len(sk)} of the frames; found "
+          f"{sk_found}/{len(sk)}, corner error median {np.median(sk_errs) if sk_errs else float('nan'):.3f} px")
+    print("  per step (median ms): " + ", ".join(f"{k} {v:.3f}" for k, v in _median_stage(sk_runs, vp.STAGES).items()))
+    print(f"ratio scikit-image / ours: {sk_med / med:.1f}x")
+    print(f"bar: <= 3 ms per frame: {'met' if med <= 3.0 else 'NOT met'} ({med:.2f} ms)")
+
+
+if __name__ == "__main__":
+    main()
