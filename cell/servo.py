@@ -846,11 +846,13 @@ def servo_cmd(
     config: Path | None = None,
     scenario: str | None = None,
     out: Path | None = None,
+    plan: str | None = None,
     max_iterations: int | None = None,
 ) -> None:
     """Servo to the reference view (the paper's Figure 1 loop); with no --config, the built-in simulated cell.
 
-    --scenario test5|test6 picks the simulated cell's experiment (Table 6). Prints
+    --scenario test5|test6 picks the simulated cell's experiment (Table 6); --plan
+    line|spline|bezier replaces the config's image trajectory (eqs. 13-16). Prints
     the run folder. Exit codes: 0 converged, 2 bad input, 3 not converged (step limit
     or timeout), 4 features lost, 5 command refused, 6 controller silent, 7 stale
     pose, 8 link error, 9 camera error, 10 control error, 130 interrupted (Ctrl-C).
@@ -863,6 +865,10 @@ def servo_cmd(
 
     try:
         cfg = load_cell_config(config, scenario=scenario)
+        if plan is not None:
+            if plan not in TRAJECTORIES:
+                raise ConfigError(None, "--plan", plan, f"must be one of {list(TRAJECTORIES)}")
+            cfg = replace(cfg, servo=replace(cfg.servo, plan_kind=plan))
         if max_iterations is not None:
             if max_iterations < 1:
                 raise ConfigError(None, "--max-iterations", max_iterations, "must be >= 1")
