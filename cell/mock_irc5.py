@@ -23,7 +23,7 @@ import threading
 import time
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Callable, Iterator
+from typing import TYPE_CHECKING, Callable, Iterator
 
 import numpy as np
 
@@ -31,6 +31,9 @@ from . import protocol as P
 from .geometry import pose_from_mm_quat, pose_to_mm_quat
 from .link import LinkError, RobotState, command_for, preflight, require_done
 from .robot import Robot, robot_from_file, with_camera
+
+if TYPE_CHECKING:
+    from .irc5 import IRC5Link
 
 # pyftpdlib configures stderr logging of every FTP command unless its logger has a handler.
 _FTP_LOG = logging.getLogger("pyftpdlib")
@@ -520,14 +523,14 @@ class SimLink:
 
 @contextlib.contextmanager
 def mock_cell(q0_deg=Q_TEST5_DEG, speedup: float = 1.0, faults: Faults = Faults(),
-              cfg: P.LinkConfig | None = None, **link_overrides) -> Iterator[tuple[MockIRC5, "object"]]:
+              cfg: P.LinkConfig | None = None, **link_overrides) -> Iterator[tuple[MockIRC5, "IRC5Link"]]:
     """``with mock_cell(q0_deg=..., speedup=...) as (mock, link):`` a mock IRC5 on an
     ephemeral port and a connected IRC5Link to it; both are closed on exit."""
     from .irc5 import IRC5Link
 
-    mock = MockIRC5(q0_deg=q0_deg, speedup=speedup, faults=faults, cfg=cfg).start()
+    mock = MockIRC5(q0_deg=q0_deg, speedup=speedup, faults=faults, cfg=cfg)
     try:
-        link = IRC5Link(mock.link_config(**link_overrides))
+        link = IRC5Link(mock.start().link_config(**link_overrides))
         try:
             yield mock, link
         finally:
@@ -561,9 +564,16 @@ def mock_irc5_cmd(port: int = 2121, speedup: float = 1.0, system: str = DEFAULT_
     try:
         mock.start()
     except OSError as exc:
+        mock.stop()
         fail(f"--port {port}: cannot listen on 127.0.0.1: {exc}", code=1)
     print(f"mock IRC5 on ftp://127.0.0.1:{mock.port} user {user!r}, system folder /hd0a/{system}/HOME,"
           f" protocol folder HOME:/{cfg.folder}, speedup {speedup:g}. Ctrl-C to stop.", flush=True)
+    def _terminate(*_):
+        raise KeyboardInterrupt  # SIGTERM too ends with the temporary root removed
+
+    import signal
+
+    signal.signal(signal.SIGTERM, _terminate)
     try:
         while True:
             time.sleep(0.5)
