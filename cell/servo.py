@@ -44,9 +44,10 @@ import numpy as np
 
 from .camera import Camera, interaction_matrix_px, load_camera
 from .config import CONFIG_DIR, ConfigError, Section, load_yaml
-from .geometry import inv_T, pose_from_xyz_rpy, se3_exp
+from .geometry import inv_T, se3_exp
 from .planning import TIME_SCALINGS, TRAJECTORIES, Plan, make_plan
 from .robot import Robot, robot_from_file, with_camera
+from .scenario import _pose  # the one reader of {xyz_m, rpy_deg} poses in config
 from .target import Plate
 
 EXIT_CODES = {
@@ -122,12 +123,6 @@ def servo_settings_from_dict(d: dict) -> ServoSettings:
 
 
 CONTROLLER_GAINS = {"smc": ("kp", "ks"), "ibvs": ("lam",), "pd-smc": ("kp", "kd", "eta", "phi")}
-
-
-def _pose_section(sec: Section, key: str) -> np.ndarray:
-    p = sec.sub(key)
-    p.unknown_keys({"xyz_m", "rpy_deg"})
-    return pose_from_xyz_rpy(p.vector("xyz_m", 3), np.radians(p.vector("rpy_deg", 3, [0, 0, 0])))
 
 
 def _path(sec: Section, key: str, base: Path, default: Any = ...) -> Path | None:
@@ -213,7 +208,7 @@ def load_cell_config(path: str | Path | None = None, *, scenario: str | None = N
     except ConfigError as exc:
         raise sec.error("camera", cam_name, str(exc)) from None
     robot = robot_from_file(_path(sec, "robot", base, "robot.yaml"))
-    robot = with_camera(robot, _pose_section(sec, "flange_T_camera")) if sec.has("flange_T_camera") else robot
+    robot = with_camera(robot, _pose(sec, "flange_T_camera")) if sec.has("flange_T_camera") else robot
     pl = sec.sub("plate")
     pl.unknown_keys({"width_m", "height_m"})
     plate = Plate(pl.num("width_m", positive=True), pl.num("height_m", positive=True))
@@ -263,7 +258,7 @@ def load_cell_config(path: str | Path | None = None, *, scenario: str | None = N
                         f"must match the camera '{cam_name}' ({camera.width_px}x{camera.height_px})")
     if common["reference_image"] is None:
         raise ref.error("image", None, "the real cell needs a reference image (the desired view)")
-    return CellConfig(**common, b_T_o=_pose_section(sec, "target_plane") if sec.has("target_plane") else None,
+    return CellConfig(**common, b_T_o=_pose(sec, "target_plane") if sec.has("target_plane") else None,
                       experiment=None, source=source, irc5_path=_path(sec, "irc5", base))
 
 
@@ -311,11 +306,12 @@ class Step:
 
 
 def make_controller(settings: ServoSettings):
-    from .control import IBVS, PDSMC, SMC
+    """The control law of the settings, through the simulator's factory (one place for the names)."""
+    from .sim import make_controller as by_name
 
     g = dict(settings.gains)
-    return {"smc": lambda: SMC(g["kp"], g["ks"]), "ibvs": lambda: IBVS(g["lam"]),
-            "pd-smc": lambda: PDSMC(g["kp"], g["kd"], g["eta"], g["phi"])}[settings.controller]()
+    return by_name(settings.controller, g.get("kp", g.get("lam", 0.0)), g.get("ks", 0.0),
+                   pdsmc=g if settings.controller == "pd-smc" else None)
 
 
 def plan_for(settings: ServoSettings, f0_px: np.ndarray, fd_px: np.ndarray) -> Plan:
