@@ -266,3 +266,13 @@ def test_reference_without_a_plate_is_refused_at_start_up(tmp_path):
                        timeout=60)
     assert p.returncode == 2 and "reference" in p.stderr and "no plate" in p.stderr
     assert not out.exists()
+
+
+def test_reference_features_from_config(tmp_path):
+    cfg = load_cell_config()
+    _, c_T_o_d, _ = experiment_geometry(cfg)
+    fd = cfg.plate.features_px(cfg.camera, c_T_o_d)  # the model's own desired corners, not the pipeline's
+    outcome, r = run(replace(cfg, reference_px=fd.reshape(4, 2)), tmp_path)
+    assert r.start["reference_source"] == "config" and r.start["fd_px"] == fd.tolist()
+    assert outcome.reason == "converged", outcome.message
+    assert r.stop["summary"]["iterations_to_converge"] <= 60
