@@ -286,7 +286,7 @@ def fit_quad_sides(contour: np.ndarray, quad: np.ndarray) -> np.ndarray | None:
     middle of the pixel staircase, so the quad's area matches the contour's even for
     thin, slanted blobs (an inscribed quad loses several percent there)."""
     pts = contour.reshape(-1, 2)
-    pts = pts[:: max(len(pts) // 240, 1)].astype(float)   # a few hundred points fit as well as all
+    pts = pts[:: max(len(pts) // 160, 1)].astype(float)   # a hundred or two fit as well as all
     a, b = quad, np.roll(quad, -1, axis=0)
     L = np.hypot(*(b - a).T)
     if np.any(L < 1e-6):
@@ -318,7 +318,10 @@ def describe(contour: np.ndarray, shape_hw: tuple[int, int]) -> Blob:
     quad = fit_quad(hull)
     quad_fit = 0.0
     solidity = min(area / hull_area, 1.0)
-    if quad is not None and solidity >= 0.85:
+    if quad is not None and solidity >= 0.85 \
+            and abs(cv2.contourArea(quad.astype(np.float32))) >= 0.85 * area:
+        # Only near-quadrilaterals are worth the side fit (an inscribed quad of a
+        # disc covers 64 %, a thin slanted plate's over 90 %).
         quad = fit_quad_sides(contour, quad)
     if quad is not None:
         qa = abs(cv2.contourArea(quad.astype(np.float32)))
