@@ -247,12 +247,13 @@ def load_cell_config(path: str | Path | None = None, *, scenario: str | None = N
     if scenario is not None:
         raise ConfigError(path, "world", world, "--scenario applies to the simulated cell only")
     src = sec.sub("source")
-    src.unknown_keys({"device", "width_px", "height_px", "fps"})
+    src.unknown_keys({"device", "width_px", "height_px", "fps", "discard_frames"})
     device = src.raw("device")
     if isinstance(device, bool) or not isinstance(device, (int, str)):
         raise src.error("device", device, "expected a device index or a URL")
     source = {"device": device, "width_px": src.int("width_px", camera.width_px, lo=1),
-              "height_px": src.int("height_px", camera.height_px, lo=1), "fps": src.num("fps", 30.0, positive=True)}
+              "height_px": src.int("height_px", camera.height_px, lo=1), "fps": src.num("fps", 30.0, positive=True),
+              "discard_frames": src.int("discard_frames", 2, lo=0, hi=30)}
     if (source["width_px"], source["height_px"]) != (camera.width_px, camera.height_px):
         raise src.error("width_px", [source["width_px"], source["height_px"]],
                         f"must match the camera '{cam_name}' ({camera.width_px}x{camera.height_px})")
@@ -374,10 +375,11 @@ class World:
     b_T_o: np.ndarray | None  # the target plane, for depth_mode 'plane'
     reference_bgr: np.ndarray | None
     meta: dict  # for the start document (world, scenario, mock port, ...)
-    # When the last frame's exposure began (perf_counter s), if the source can tell: the
-    # simulated camera's rendering is its exposure, timed apart from our grab like the
-    # wait for a webcam's next frame. None: the whole grab counts as software time.
-    exposure_started: Callable[[], float | None] = lambda: None
+    # The part of the last grab spent waiting for the camera, (start, end or None = until
+    # the grab returned) in perf_counter s, if the source can tell: the simulated camera's
+    # rendering (its exposure), a webcam's stale queued frames. It is timed apart from the
+    # software's grab. None: the whole grab counts as software time.
+    camera_wait: Callable[[], tuple[float, float | None] | None] = lambda: None
 
 
 def _classify(exc: BaseException) -> str:
@@ -456,8 +458,8 @@ def _observe(world: World, writer, k: int, clock) -> tuple[dict, Any]:
     t0 = clock()
     frame = world.source.grab()
     t1 = clock()
-    exposed = world.exposure_started()
-    frame_ms = _ms(exposed, t1) if exposed is not None and t0 <= exposed <= t1 else 0.0
+    wait = world.camera_wait()
+    frame_ms = _ms(wait[0], wait[1] or t1) if wait is not None and t0 <= wait[0] <= t1 else 0.0
     det = world.detector.detect(frame.image)
     t2 = clock()
     rel = writer.write_frame(k, frame.image)
@@ -760,7 +762,28 @@ def simulated_world(cfg: CellConfig, stack: ExitStack, faults=None, timeouts: di
                   "experiment": {"q0_deg": cfg.experiment.q0_deg, "initial_px": cfg.experiment.initial_px,
                                  "desired_px": cfg.experiment.desired_px,
                                  "paper_iterations": cfg.experiment.paper_iterations}},
-                 exposure_started=lambda: exposure[0])
+                 camera_wait=lambda: None if exposure[0] is None else (exposure[0], None))
+
+
+class FreshFrames:
+    """A camera's frames taken after the robot stopped: a webcam driver queues a few
+    frames, exposed while the arm was still moving; ``discard`` of them are dropped
+    before each grab. Dropping them is waiting for the camera, timed apart
+    (``camera_wait``); the grab of the fresh frame counts as software time."""
+
+    def __init__(self, source, discard: int):
+        self.source, self.discard = source, int(discard)
+        self._wait: tuple[float, float] | None = None
+
+    def grab(self):
+        t0 = time.perf_counter()
+        for _ in range(self.discard):
+            self.source.grab()
+        self._wait = (t0, time.perf_counter())
+        return self.source.grab()
+
+    def camera_wait(self) -> tuple[float, float] | None:
+        return self._wait
 
 
 def real_world(cfg: CellConfig, stack: ExitStack) -> World:
@@ -777,10 +800,11 @@ def real_world(cfg: CellConfig, stack: ExitStack) -> World:
         raise ConfigError(cfg.path, "reference.image", str(cfg.reference_image), "not a readable image")
     detector = _detector(cfg, reference)  # a reference without a plate fails here, before anything moves
     src = cfg.source
-    source = stack.enter_context(WebcamSource(src["device"], src["width_px"], src["height_px"], src["fps"]))
+    webcam = stack.enter_context(WebcamSource(src["device"], src["width_px"], src["height_px"], src["fps"]))
+    source = FreshFrames(webcam, src["discard_frames"])
     link = stack.enter_context(IRC5Link(link_settings(cfg)))
     return World(source, link, detector, _reference_features(cfg, detector), cfg.b_T_o, reference,
-                 {"world": "real", "scenario": None})
+                 {"world": "real", "scenario": None}, camera_wait=source.camera_wait)
 
 
 def start_document(cfg: CellConfig, world: World) -> dict:

@@ -17,6 +17,7 @@ source:                              # vision's WebcamSource (cv2.VideoCapture)
   width_px: 1024
   height_px: 576
   fps: 30
+  discard_frames: 2                  # queued frames dropped after each move (exposed while moving)
 irc5: irc5.yaml                      # the link: address, folder, timeouts, limits (docs/protocol.md);
                                      # credentials from IRC5_FTP_USER / IRC5_FTP_PASSWORD, never here
 reference:

@@ -57,3 +57,16 @@ def test_a_killed_run_replays(tmp_path):
 def test_not_a_run_folder_exits_2(tmp_path):
     p = subprocess.run([*CELL, "replay", str(tmp_path)], capture_output=True, text=True, timeout=60)
     assert p.returncode == 2 and "not a run folder" in p.stderr
+
+
+def test_changed_pipeline_parameters_show_up(fresh_run, tmp_path):
+    import yaml
+
+    params = yaml.safe_load((fresh_run / "vision.yaml").read_text())
+    params["segmentation"]["scale"] = 1.0  # segment at full resolution instead
+    params["corners"]["edge_samples"] = 12
+    changed = tmp_path / "vision.yaml"
+    changed.write_text(yaml.safe_dump(params))
+    res = replay(fresh_run, vision_params=changed)
+    assert res.differences and res.max_corner_diff_px > 0.01
+    assert res.max_corner_diff_px < 1.0  # the same plate, found slightly differently

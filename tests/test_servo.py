@@ -276,3 +276,19 @@ def test_reference_features_from_config(tmp_path):
     assert r.start["reference_source"] == "config" and r.start["fd_px"] == fd.tolist()
     assert outcome.reason == "converged", outcome.message
     assert r.stop["summary"]["iterations_to_converge"] <= 60
+
+
+def test_fresh_frames_drop_the_queued_ones_and_time_them_apart(tmp_path):
+    import cv2
+
+    from cell.servo import FreshFrames
+    from vision.sources import FolderSource
+
+    for i in range(7):
+        cv2.imwrite(str(tmp_path / f"{i:02d}.png"), np.full((4, 6, 3), i * 30, np.uint8))
+    src = FreshFrames(FolderSource(tmp_path), discard=2)
+    t0 = time.perf_counter()
+    frames = [src.grab(), src.grab()]
+    assert [f.index for f in frames] == [2, 5] and frames[1].image[0, 0, 0] == 150
+    start, end = src.camera_wait()
+    assert t0 <= start <= end <= time.perf_counter()
