@@ -71,4 +71,4 @@ def test_bad_input_exits_2_and_writes_nothing(tmp_path):
     bad_cfg = tmp_path / "v.yaml"
     bad_cfg.write_text("segmentation: {scale: 2}\n")
     res = runner.invoke(app, ["detect", str(folder), "--reference", str(ref), "--config", str(bad_cfg)])
-    assert res.exit_code != 0 and not out.exists()
+    assert res.exit_code == 2 and "segmentation.scale" in res.output and not out.exists()

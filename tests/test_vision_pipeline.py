@@ -320,3 +320,24 @@ def test_config_errors_name_file_field_and_value(tmp_path):
     with pytest.raises(ConfigError, match="polarity"):
         load_params(p)
     assert load_params() == load_params(None)
+
+
+def test_illumination_gradient_needs_and_gets_the_second_threshold(params):
+    """A plate on the dark side of a 25 % gradient: Otsu alone splits the background."""
+    import dataclasses
+    T = pose_from_xyz_rpy([-0.15, 0.0, 0.6], [0.2, 0, 0.4])
+    img = render_plate(SIM, SQUARE, T, Nuisances(gradient=0.25, gradient_angle_deg=0),
+                       appearance=Appearance(plate_bgr=(60, 60, 60), background_bgr=(190, 190, 190)))
+    otsu_only = Detector.from_reference(reference_image("sim"), dataclasses.replace(params, retry_levels=()))
+    assert otsu_only.detect(img).reason == vp.NO_MATCH
+    d = sim_detector(params).detect(img)
+    assert d.found and corner_errors_px(d.corners_px, SQUARE.features_px(SIM, T).reshape(4, 2)).max() < 0.3
+
+
+def test_marks_on_the_plate_are_filled_as_holes(params):
+    T = pose_from_xyz_rpy([0.0, 0.0, 0.5], [0.2, 0, 0.4])
+    c = SQUARE.features_px(SIM, T).reshape(4, 2).mean(axis=0)
+    marks = (Shape2D("disc", (float(c[0]), float(c[1])), 40, colour=(200, 200, 200)),
+             Shape2D("bar", (float(c[0]), float(c[1]) + 40), 60, 0, 6, colour=(200, 200, 200)))
+    d = sim_detector(params).detect(render_plate(SIM, SQUARE, T, Nuisances(distractors=marks)))
+    assert d.found and np.abs(d.corners_px - SQUARE.features_px(SIM, T).reshape(4, 2)).max() < 0.1

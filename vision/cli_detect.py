@@ -87,7 +87,8 @@ def write_json_atomic(path: Path, data: dict) -> None:
 
 
 def detect_cmd(
-    inputs: list[Path] = typer.Argument(..., help="Images, or directories of images (read in name order)."),
+    inputs: list[Path] = typer.Argument(..., metavar="IMAGE_OR_DIR...",
+                                        help="Images, or directories of images (read in name order)."),
     reference: Path = typer.Option(..., "--reference", help="The reference (desired) view of the plate."),
     json_out: Optional[Path] = typer.Option(None, "--json", help="Write {file name: result} here."),
     annotate_dir: Optional[Path] = typer.Option(None, "--annotate", help="Write annotated copies of the images here."),
@@ -101,8 +102,12 @@ def detect_cmd(
     plate in the reference image); on exit 2 nothing is written.
     """
     from cell.cli import fail
+    from cell.config import ConfigError
 
-    params = load_params(config)  # ConfigError -> exit 2 via cell.cli.main
+    try:
+        params = load_params(config)
+    except ConfigError as exc:
+        fail(str(exc))
     try:
         files = collect_images(list(inputs))
     except ValueError as exc:
