@@ -34,6 +34,9 @@ match:
   # plate's size plus |log area ratio|); a runner-up within this cost of the best
   # makes the match ambiguous.
   tracking_ambiguity_cost: 0.5
+  # ... and candidates costing more than this are not the plate (it may be hidden
+  # this frame; a look-alike elsewhere must not take over). reset() to re-acquire.
+  tracking_max_cost: 1.5
   # Without a previous frame, a blob larger than the winner that passes the reference
   # gates widened by this factor also makes the match ambiguous (the plate seen
   # beyond the tolerances must not let a smaller look-alike win).

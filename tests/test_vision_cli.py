@@ -72,3 +72,28 @@ def test_bad_input_exits_2_and_writes_nothing(tmp_path):
     bad_cfg.write_text("segmentation: {scale: 2}\n")
     res = runner.invoke(app, ["detect", str(folder), "--reference", str(ref), "--config", str(bad_cfg)])
     assert res.exit_code == 2 and "segmentation.scale" in res.output and not out.exists()
+
+
+def test_track_keeps_the_correspondence_across_consecutive_frames(tmp_path):
+    from cell.camera import load_camera
+    from cell.geometry import pose_from_xyz_rpy
+    from vision.render import render_plate
+    from vision_scenes import RECTANGLE
+
+    cam = load_camera("webcam")
+    folder = tmp_path / "run"
+    folder.mkdir()
+    poses = [pose_from_xyz_rpy([0, 0, 0.55], np.deg2rad([0, 0, roll])) for roll in (0, 35, 70, 105)]
+    for k, T in enumerate(poses):
+        cv2.imwrite(str(folder / f"frame_{k:03d}.png"), render_plate(cam, RECTANGLE, T))
+    ref = tmp_path / "ref.png"
+    cv2.imwrite(str(ref), reference_image("webcam"))
+    truth = RECTANGLE.features_px(cam, poses[-1]).reshape(4, 2)
+    first_corner = {}
+    for flag in ("--track", None):
+        out = tmp_path / f"{flag}.json"
+        args = ["detect", str(folder), "--reference", str(ref), "--json", str(out)] + ([flag] if flag else [])
+        assert runner.invoke(app, args).exit_code == 0
+        first_corner[flag] = np.array(json.loads(out.read_text())["frame_003.png"]["corners"])[0]
+    assert np.hypot(*(first_corner["--track"] - truth[0])) < 0.5      # the physical corner 1
+    assert np.hypot(*(first_corner[None] - truth[2])) < 0.5           # the first-frame rule: 180 deg flip

@@ -93,6 +93,7 @@ def test_tests_1_to_4_rendered_and_detected_agree_with_projection(params):
         det = Detector.from_reference(render_plate(SIM, SQUARE, T_d), params)
         assert np.abs(det.reference_corners_px - np.array(desired)).max() < 1.0
         for T in (T_i, T_d):
+            det.reset()   # two unrelated views, not consecutive frames
             d = det.detect(render_plate(SIM, SQUARE, T, Nuisances(noise_sigma=2.0), np.random.default_rng(test)))
             assert d.found, (test, d.reason)
             errs.extend(corner_errors_px(d.corners_px, SQUARE.features_px(SIM, T).reshape(4, 2)))
@@ -341,3 +342,16 @@ def test_marks_on_the_plate_are_filled_as_holes(params):
              Shape2D("bar", (float(c[0]), float(c[1]) + 40), 60, 0, 6, colour=(200, 200, 200)))
     d = sim_detector(params).detect(render_plate(SIM, SQUARE, T, Nuisances(distractors=marks)))
     assert d.found and np.abs(d.corners_px - SQUARE.features_px(SIM, T).reshape(4, 2)).max() < 0.1
+
+
+def test_tracking_never_jumps_to_a_look_alike_when_the_plate_vanishes(params):
+    det = sim_detector(params)
+    T = plate_pose(0.5, x=-0.1)
+    assert det.detect(render_plate(SIM, SQUARE, T)).found
+    # The plate leaves (behind the camera); a look-alike of the same size sits elsewhere.
+    gone = pose_from_xyz_rpy([0, 0, -1.0], [0, 0, 0])
+    twin = Shape2D("square", (900.0, 300.0), 160.0, 0.0)
+    d = det.detect(render_plate(SIM, SQUARE, gone, Nuisances(distractors=(twin,))))
+    assert not d.found and d.reason == vp.NO_MATCH
+    det.reset()   # re-acquisition anywhere is an explicit decision
+    assert det.detect(render_plate(SIM, SQUARE, gone, Nuisances(distractors=(twin,)))).found

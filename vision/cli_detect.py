@@ -1,8 +1,9 @@
 """``cell detect IMAGE_OR_DIR... --reference REF.png [--json OUT] [--annotate DIR]``.
 
-Runs the vision pipeline on each image (directories: their images in name order)
-with one detector, so consecutive images keep the corner correspondence as frames
-of a run do (``--independent`` resets it before each image).
+Runs the vision pipeline on each image (directories: their images in name order).
+Each image is a first frame unless ``--track`` is given, which keeps the corner
+correspondence (and the tracking gate) from one image to the next, as the frames
+of a run do.
 """
 
 from __future__ import annotations
@@ -87,13 +88,14 @@ def write_json_atomic(path: Path, data: dict) -> None:
 
 
 def detect_cmd(
-    inputs: list[Path] = typer.Argument(..., metavar="IMAGE_OR_DIR...",
+    inputs: list[Path] = typer.Argument(..., metavar="IMAGE_OR_DIR",
                                         help="Images, or directories of images (read in name order)."),
     reference: Path = typer.Option(..., "--reference", help="The reference (desired) view of the plate."),
     json_out: Optional[Path] = typer.Option(None, "--json", help="Write {file name: result} here."),
     annotate_dir: Optional[Path] = typer.Option(None, "--annotate", help="Write annotated copies of the images here."),
     config: Optional[Path] = typer.Option(None, "--config", help="Pipeline parameters (default config/vision.yaml)."),
-    independent: bool = typer.Option(False, "--independent", help="Forget the corner correspondence between images."),
+    track: bool = typer.Option(False, "--track", help="Treat the images as consecutive frames: keep the corner "
+                                                       "correspondence from one to the next."),
 ) -> None:
     """Find the reference plate's four ordered corners in each image.
 
@@ -127,7 +129,7 @@ def detect_cmd(
             for w in written:
                 w.unlink(missing_ok=True)
             fail(f"{path}: cannot read the image")
-        if independent:
+        if not track:
             detector.reset()
         d = detector.detect(image)
         n_found += d.found

@@ -66,6 +66,7 @@ class PipelineParams:
     aspect_log_tol: float = 0.80
     ambiguity_area_ratio: float = 0.6
     tracking_ambiguity_cost: float = 0.5
+    tracking_max_cost: float = 1.5
     near_match_widen: float = 2.0
     harris_window_px: int = 7
     harris_block_px: int = 3
@@ -86,7 +87,7 @@ class PipelineParams:
 _SECTIONS = {
     "segmentation": ("polarity", "scale", "gaussian_sigma_px", "retry_levels", "min_area_px", "max_blobs"),
     "match": ("min_solidity", "min_quad_fit", "min_convexity", "rectangularity_tol", "circularity_rel_tol",
-              "aspect_log_tol", "ambiguity_area_ratio", "tracking_ambiguity_cost", "near_match_widen"),
+              "aspect_log_tol", "ambiguity_area_ratio", "tracking_ambiguity_cost", "tracking_max_cost", "near_match_widen"),
     "corners": ("harris_window_px", "harris_block_px", "harris_ksize", "harris_k", "harris_min_ratio",
                 "edge_samples", "edge_half_px", "edge_margin_px", "edge_max_residual_px", "edge_min_inliers",
                 "max_corner_shift_px", "border_margin_px"),
@@ -121,6 +122,7 @@ def load_params(path: str | Path | None = None) -> PipelineParams:
         aspect_log_tol=mat.num("aspect_log_tol", d.aspect_log_tol, positive=True),
         ambiguity_area_ratio=mat.num("ambiguity_area_ratio", d.ambiguity_area_ratio, positive=True, hi=1.0),
         tracking_ambiguity_cost=mat.num("tracking_ambiguity_cost", d.tracking_ambiguity_cost, nonneg=True),
+        tracking_max_cost=mat.num("tracking_max_cost", d.tracking_max_cost, positive=True),
         near_match_widen=mat.num("near_match_widen", d.near_match_widen, lo=1.0),
         harris_window_px=cor.int("harris_window_px", d.harris_window_px, lo=2, hi=64),
         harris_block_px=cor.int("harris_block_px", d.harris_block_px, lo=2, hi=15),
@@ -378,7 +380,8 @@ def select_blob(blobs: list[Blob], ref: Blob, p: PipelineParams,
     Candidates are matching blobs inside the image and plates cut by the border
     (which must not let a smaller look-alike win). Without a previous frame the
     largest wins; with one, the cheapest (centroid shift over plate size + |log area
-    ratio|) wins. A runner-up too close to the winner makes the match ambiguous.
+    ratio|) wins if that cost is at most ``tracking_max_cost``. A runner-up too close
+    to the winner makes the match ambiguous.
     """
     cands = [(b, False) for b in blobs if not b.touches_border and matches_reference(b, ref, p)]
     cands += [(b, True) for b in blobs if is_cut_plate(b, p)]
@@ -398,7 +401,12 @@ def select_blob(blobs: list[Blob], ref: Blob, p: PipelineParams,
         def cost(b: Blob) -> float:
             shift = np.hypot(*(np.asarray(b.centroid) - prev_centroid)) / math.sqrt(prev_area)
             return float(shift + abs(math.log(b.area / prev_area)))
-        scored = sorted(((cost(b), b, cut) for b, cut in cands), key=lambda t: t[0])
+        # A candidate far from where the plate just was is not the plate (the plate may
+        # be hidden this frame): tracking never jumps to a look-alike elsewhere.
+        scored = sorted(((c, b, cut) for b, cut in cands if (c := cost(b)) <= p.tracking_max_cost),
+                        key=lambda t: t[0])
+        if not scored:
+            return None, NO_MATCH
         if len(scored) > 1 and scored[1][0] - scored[0][0] <= p.tracking_ambiguity_cost:
             return None, AMBIGUOUS
         cands = [(b, cut) for _, b, cut in scored]
