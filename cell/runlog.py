@@ -138,6 +138,7 @@ class RunWriter:
         """Store a frame losslessly; returns its name relative to the run folder."""
         rel = f"{FRAMES}/{index:06d}.png"
         _fsync_write(self.path / rel, encode_png(image))
+        _fsync_dir(self.path / FRAMES)  # the new name survives a power loss too
         return rel
 
     def append(self, event: dict) -> None:
