@@ -855,9 +855,10 @@ def servo(cfg: CellConfig, *, out_root: Path | None = None, console=None, world_
         writer = open_run(cfg, world, out_root)
         console.print(f"run folder: {writer.path}")
         console.print(PROGRESS_HEADER, highlight=False)
-        outcome = run_servo(cfg, world, writer,
-                            on_iteration=lambda ev: console.print(progress_line(ev), highlight=False))
-        writer.close(stop_document(outcome))
+        with _DeferredSigint():  # a Ctrl-C as the run ends must not cost its stop document
+            outcome = run_servo(cfg, world, writer,
+                                on_iteration=lambda ev: console.print(progress_line(ev), highlight=False))
+            writer.close(stop_document(outcome))
     console.print(summary_table(outcome, writer.path))
     return outcome, writer.path
 
