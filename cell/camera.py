@@ -30,38 +30,46 @@ class Camera:
     name: str = "camera"
 
     @cached_property
+    def _f(self) -> np.ndarray:
+        return np.array([self.fx_px, self.fy_px])
+
+    @cached_property
+    def _c(self) -> np.ndarray:
+        return np.array([self.u0_px, self.v0_px])
+
+    @cached_property
+    def _size(self) -> np.ndarray:
+        return np.array([float(self.width_px), float(self.height_px)])
+
+    @cached_property
     def K(self) -> np.ndarray:
         return np.array([[self.fx_px, 0.0, self.u0_px], [0.0, self.fy_px, self.v0_px], [0.0, 0.0, 1.0]])
 
     def project(self, c_P_m: np.ndarray) -> np.ndarray:
         """Points in the camera frame (N, 3) m -> pixels (N, 2) px. Points behind the camera give NaN."""
         P = np.asarray(c_P_m, dtype=float).reshape(-1, 3)
-        z = P[:, 2]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            u = self.fx_px * P[:, 0] / z + self.u0_px
-            v = self.fy_px * P[:, 1] / z + self.v0_px
-        uv = np.stack([u, v], axis=1)
-        uv[z <= 0] = np.nan
-        return uv
+        z = P[:, 2:3]
+        xy = np.divide(P[:, :2], z, out=np.full((P.shape[0], 2), np.nan), where=z > 0)
+        return xy * self._f + self._c
 
     def normalize(self, uv_px: np.ndarray) -> np.ndarray:
         """Pixels (N, 2) -> normalized image coordinates (N, 2)."""
-        uv = np.asarray(uv_px, dtype=float).reshape(-1, 2)
-        return np.stack([(uv[:, 0] - self.u0_px) / self.fx_px, (uv[:, 1] - self.v0_px) / self.fy_px], axis=1)
+        return (np.asarray(uv_px, dtype=float).reshape(-1, 2) - self._c) / self._f
 
     def to_pixels(self, xy: np.ndarray) -> np.ndarray:
         """Normalized image coordinates (N, 2) -> pixels (N, 2)."""
-        xy = np.asarray(xy, dtype=float).reshape(-1, 2)
-        return np.stack([xy[:, 0] * self.fx_px + self.u0_px, xy[:, 1] * self.fy_px + self.v0_px], axis=1)
+        return np.asarray(xy, dtype=float).reshape(-1, 2) * self._f + self._c
 
     def border_distance_px(self, uv_px: np.ndarray) -> np.ndarray:
         """Signed distance of each point to the nearest image border (px); negative = outside."""
         uv = np.asarray(uv_px, dtype=float).reshape(-1, 2)
-        d = np.minimum.reduce([uv[:, 0], uv[:, 1], self.width_px - uv[:, 0], self.height_px - uv[:, 1]])
+        d = np.minimum(uv, self._size - uv).min(axis=1)
         return np.where(np.isnan(d), -np.inf, d)
 
     def in_view(self, uv_px: np.ndarray, margin_px: float = 0.0) -> bool:
-        return bool(np.all(self.border_distance_px(uv_px) >= margin_px))
+        """All points inside the image by at least margin_px (NaN counts as outside)."""
+        uv = np.asarray(uv_px, dtype=float).reshape(-1, 2)
+        return bool(np.all(uv >= margin_px) and np.all(uv <= self._size - margin_px))
 
 
 def interaction_matrix(xy: np.ndarray, Z_m: np.ndarray) -> np.ndarray:
@@ -72,11 +80,19 @@ def interaction_matrix(xy: np.ndarray, Z_m: np.ndarray) -> np.ndarray:
     """
     xy = np.asarray(xy, dtype=float).reshape(-1, 2)
     x, y = xy[:, 0], xy[:, 1]
-    Z = np.broadcast_to(np.asarray(Z_m, dtype=float), x.shape)
-    iz = 1.0 / Z
-    L = np.empty((x.size, 2, 6))
-    L[:, 0] = np.stack([-iz, np.zeros_like(x), x * iz, x * y, -(1.0 + x * x), y], axis=1)
-    L[:, 1] = np.stack([np.zeros_like(x), -iz, y * iz, 1.0 + y * y, -x * y, -x], axis=1)
+    iz = 1.0 / np.asarray(Z_m, dtype=float)
+    xy_ = x * y
+    L = np.zeros((x.size, 2, 6))
+    L[:, 0, 0] = -iz
+    L[:, 0, 2] = x * iz
+    L[:, 0, 3] = xy_
+    L[:, 0, 4] = -(1.0 + x * x)
+    L[:, 0, 5] = y
+    L[:, 1, 1] = -iz
+    L[:, 1, 2] = y * iz
+    L[:, 1, 3] = 1.0 + y * y
+    L[:, 1, 4] = -xy_
+    L[:, 1, 5] = -x
     return L.reshape(-1, 6)
 
 
@@ -87,8 +103,7 @@ def interaction_matrix_px(camera: Camera, uv_px: np.ndarray, Z_m: np.ndarray) ->
     f in px; for fx = fy it is diag(f) times :func:`interaction_matrix`.
     """
     L = interaction_matrix(camera.normalize(uv_px), Z_m)
-    scale = np.tile([camera.fx_px, camera.fy_px], L.shape[0] // 2)
-    return L * scale[:, None]
+    return (L.reshape(-1, 2, 6) * camera._f[:, None]).reshape(-1, 6)
 
 
 def camera_from_section(sec: Section, name: str) -> Camera:

@@ -41,3 +41,10 @@ from .mock_irc5 import mock_irc5_cmd  # noqa: E402
 app.command("mock-irc5")(mock_irc5_cmd)
 from vision.cli_detect import detect_cmd  # noqa: E402
 app.command("detect")(detect_cmd)
+from .calibrate import calibrate_pdsmc_cmd  # noqa: E402
+
+app.command("calibrate-pdsmc")(calibrate_pdsmc_cmd)
+from .study_cli import simulate_cmd, table4_cmd  # noqa: E402
+
+app.command("simulate")(simulate_cmd)
+app.command("table4")(table4_cmd)

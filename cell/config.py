@@ -166,4 +166,4 @@ def resolve_named(name_or_path: str, folder: str, kind: str) -> Path:
     if candidate.is_file():
         return candidate
     known = sorted(x.stem for x in (CONFIG_DIR / folder).glob("*.yaml"))
-    raise ConfigError(None, kind, name_or_path, f"no such built-in {kind} (known: {', '.join(known)}) and no such file")
+    raise ConfigError(CONFIG_DIR / folder, kind, name_or_path, f"no such built-in {kind} (known: {', '.join(known)}) and no such file")

@@ -10,6 +10,9 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 
+_I3 = np.eye(3)
+
+
 def make_T(R: np.ndarray, t: np.ndarray) -> np.ndarray:
     T = np.eye(4)
     T[:3, :3] = R
@@ -18,12 +21,17 @@ def make_T(R: np.ndarray, t: np.ndarray) -> np.ndarray:
 
 
 def inv_T(T: np.ndarray) -> np.ndarray:
-    R, t = T[:3, :3], T[:3, 3]
-    return make_T(R.T, -R.T @ t)
+    Ti = np.empty((4, 4))
+    Rt = T[:3, :3].T
+    Ti[:3, :3] = Rt
+    Ti[:3, 3] = -Rt @ T[:3, 3]
+    Ti[3] = (0.0, 0.0, 0.0, 1.0)
+    return Ti
 
 
 def skew(w: np.ndarray) -> np.ndarray:
-    return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+    x, y, z = float(w[0]), float(w[1]), float(w[2])
+    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
 
 
 def se3_exp(V: np.ndarray, dt_s: float) -> np.ndarray:
@@ -34,16 +42,18 @@ def se3_exp(V: np.ndarray, dt_s: float) -> np.ndarray:
     """
     v = np.asarray(V[:3], dtype=float) * dt_s
     w = np.asarray(V[3:], dtype=float) * dt_s
-    th = float(np.linalg.norm(w))
+    th = float(np.sqrt(w @ w))
     W = skew(w)
     W2 = W @ W
     if th < 1e-4:  # series: the closed forms cancel catastrophically here
         a, b, c = 1.0 - th * th / 6.0, 0.5 - th * th / 24.0, 1.0 / 6.0 - th * th / 120.0
     else:
         a, b, c = np.sin(th) / th, (1 - np.cos(th)) / th**2, (th - np.sin(th)) / th**3
-    R = np.eye(3) + a * W + b * W2  # Rodrigues
-    Vm = np.eye(3) + b * W + c * W2
-    return make_T(R, Vm @ v)
+    T = np.empty((4, 4))
+    T[:3, :3] = a * W + b * W2 + _I3  # Rodrigues
+    T[:3, 3] = v + (b * W + c * W2) @ v
+    T[3] = (0.0, 0.0, 0.0, 1.0)
+    return T
 
 
 def se3_log(T: np.ndarray) -> np.ndarray:

@@ -76,7 +76,8 @@ def _fsync_dir(path: Path) -> None:
         os.close(fd)
 
 
-def _atomic_write(path: Path, data: bytes) -> None:
+def atomic_write(path: Path, data: bytes) -> None:
+    """Commit a whole file or nothing: write a temporary name, fsync, rename over the target."""
     tmp = path.with_name(path.name + ".tmp")
     _fsync_write(tmp, data)
     os.replace(tmp, path)
@@ -122,13 +123,13 @@ class RunWriter:
         (self.path / FRAMES).mkdir(parents=True, exist_ok=True)
         self.uid = start.get("uid") or uuid.uuid4().hex
         doc = {"format": FORMAT, "uid": self.uid, "time_unix_s": time.time(), "versions": versions(), **start}
-        _atomic_write(self.path / CONFIG, config_text.encode())
+        atomic_write(self.path / CONFIG, config_text.encode())
         for name, text in (extra_files or {}).items():
-            _atomic_write(self.path / name, text.encode())
+            atomic_write(self.path / name, text.encode())
         if reference_bgr is not None:
             _fsync_write(self.path / REFERENCE, encode_png(reference_bgr))
             doc["reference_image"] = REFERENCE
-        _atomic_write(self.path / START, json.dumps(jsonable(doc), indent=1).encode())
+        atomic_write(self.path / START, json.dumps(jsonable(doc), indent=1).encode())
         self._events = open(self.path / EVENTS, "ab")
         _fsync_dir(self.path)
         self.n_events = 0
@@ -154,7 +155,7 @@ class RunWriter:
             return
         self._events.close()
         doc = {"uid": self.uid, "time_unix_s": time.time(), "n_events": self.n_events, **stop}
-        _atomic_write(self.path / STOP, json.dumps(jsonable(doc), indent=1).encode())
+        atomic_write(self.path / STOP, json.dumps(jsonable(doc), indent=1).encode())
         self.closed = True
 
 

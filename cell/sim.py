@@ -110,9 +110,9 @@ def simulate(scn: Scenario, controller, plan: Plan, settings: SimSettings, robot
     for k in range(n):
         t0 = time.perf_counter()
         t = k * dt
-        c_T_o = inv_T(o_T_c)
-        f = plate.features_px(cam, c_T_o)
-        Z = plate.depths_m(c_T_o)
+        c_P = plate.corners_in_camera(inv_T(o_T_c))
+        f = cam.project(c_P).reshape(8)
+        Z = c_P[:, 2]
         f_plan, fdot_plan = plan.at(t)
         if settings.feedforward == "sampled":
             fdot_plan = plan.sampled_rate(t, dt)

@@ -9,6 +9,7 @@ Tables 3 and 6) sees corner 1 at top right and the rest clockwise on screen
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -22,13 +23,16 @@ class Plate:
 
     def corners_o(self) -> np.ndarray:
         """The four corners in the object frame, (4, 3) m, in feature order."""
+        return self._corners.copy()
+
+    @cached_property
+    def _corners(self) -> np.ndarray:
         w, h = self.width_m / 2, self.height_m / 2
         return np.array([[w, -h, 0.0], [w, h, 0.0], [-w, h, 0.0], [-w, -h, 0.0]])
 
     def corners_in_camera(self, c_T_o: np.ndarray) -> np.ndarray:
         """The corners in the camera frame, (4, 3) m."""
-        P = self.corners_o()
-        return P @ c_T_o[:3, :3].T + c_T_o[:3, 3]
+        return self._corners @ c_T_o[:3, :3].T + c_T_o[:3, 3]
 
     def features_px(self, camera, c_T_o: np.ndarray) -> np.ndarray:
         """The feature vector f (8,) px seen by ``camera`` at c_T_o (NaN behind the camera)."""
