@@ -1,0 +1,10 @@
+"""The vision side of the cell (section 5.2 of the paper).
+
+- ``vision.sources``: frame sources (webcam, folder replay, simulated camera).
+- ``vision.render``: the plate drawn from a camera pose, with nuisances (pure).
+- ``vision.pipeline``: ``Detector`` from a reference image; ``detect(frame)`` gives
+  the four corners in a fixed order, or the reason there are none.
+- ``vision.cli_detect``: the ``cell detect`` command.
+
+See docs/vision.md.
+"""

@@ -478,7 +478,7 @@ def refine_corners(grey: np.ndarray, corners_px: np.ndarray, dark: bool, p: Pipe
         base = a[:, None, :] + t[:, :, None] * (b - a)[:, None, :]              # (4, n, 2)
         pts = base[:, :, None, :] + d[None, None, :, None] * nrm[:, None, None, :]  # (4, n, m, 2)
         prof, inside_img = bilinear(grey, pts[..., 0], pts[..., 1])
-        off, ok = _crossings(prof, d, dark)
+        off, ok = _edge_offsets(prof, d, dark)
         ok &= inside_img.all(axis=2)
         edge = base + off[:, :, None] * nrm[:, None, :]
         lines, good = _fit_lines(edge, ok, p.edge_max_residual_px)
@@ -512,7 +512,7 @@ def bilinear(img: np.ndarray, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray,
     return top + fy * ((c + fx * (e - c)) - top), inside
 
 
-def _crossings(prof: np.ndarray, d: np.ndarray, dark: bool) -> tuple[np.ndarray, np.ndarray]:
+def _edge_offsets(prof: np.ndarray, d: np.ndarray, dark: bool) -> tuple[np.ndarray, np.ndarray]:
     """For profiles (..., n, m): the offset (along d) of each profile's edge, and whether
     it is a good edge (plate-to-background contrast with the right sign and at least
     half the side's mean contrast; the line fit rejects the rest)."""
