@@ -48,3 +48,6 @@ from .study_cli import simulate_cmd, table4_cmd  # noqa: E402
 
 app.command("simulate")(simulate_cmd)
 app.command("table4")(table4_cmd)
+
+if __name__ == "__main__":
+    main()
