@@ -27,6 +27,7 @@ import os
 import platform
 import time
 import uuid
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -134,16 +135,41 @@ class RunWriter:
         _fsync_dir(self.path)
         self.n_events = 0
         self.closed = False
+        # Frames are encoded and synced by one worker, started by begin_frames() (the loop
+        # calls it once its command is out, so the write overlaps the robot's motion, not
+        # the software's own work); append() waits for them, so a line never reaches the
+        # disk before its frame.
+        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="runlog-frames")
+        self._queued: list[tuple[str, np.ndarray]] = []
+        self._pending: list[Future] = []
 
-    def write_frame(self, index: int, image: np.ndarray) -> str:
-        """Store a frame losslessly; returns its name relative to the run folder."""
-        rel = f"{FRAMES}/{index:06d}.png"
+    def _store_frame(self, rel: str, image: np.ndarray) -> None:
         _fsync_write(self.path / rel, encode_png(image))
         _fsync_dir(self.path / FRAMES)  # the new name survives a power loss too
+
+    def write_frame(self, index: int, image: np.ndarray) -> str:
+        """Store a frame losslessly (``image`` must not change after); returns its name
+        relative to the run folder. Written from begin_frames(), on disk by the next append()."""
+        rel = f"{FRAMES}/{index:06d}.png"
+        self._queued.append((rel, image))
         return rel
 
+    def begin_frames(self) -> None:
+        """Start writing the frames handed over so far, in the background."""
+        queued, self._queued = self._queued, []
+        self._pending += [self._pool.submit(self._store_frame, rel, img) for rel, img in queued]
+
+    def flush_frames(self) -> None:
+        """Wait until every frame handed over is on disk (re-raises a failed write)."""
+        self.begin_frames()
+        pending, self._pending = self._pending, []
+        for fut in pending:
+            fut.result()
+
     def append(self, event: dict) -> None:
-        """One iteration: a single JSON line, flushed and fsync'ed before returning."""
+        """One iteration: a single JSON line, flushed and fsync'ed before returning,
+        after the frames it may name."""
+        self.flush_frames()
         line = json.dumps(jsonable({"seq_no": self.n_events, **event}), separators=(",", ":"))
         self._events.write(line.encode() + b"\n")
         self._events.flush()
@@ -153,7 +179,11 @@ class RunWriter:
     def close(self, stop: dict) -> None:
         if self.closed:
             return
-        self._events.close()
+        try:
+            self.flush_frames()
+        finally:
+            self._pool.shutdown(wait=True)
+            self._events.close()
         doc = {"uid": self.uid, "time_unix_s": time.time(), "n_events": self.n_events, **stop}
         atomic_write(self.path / STOP, json.dumps(jsonable(doc), indent=1).encode())
         self.closed = True

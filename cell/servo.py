@@ -27,6 +27,7 @@ code  reason              meaning
 8     link_error          the connection to the controller failed
 9     camera_error        the frame source failed
 10    control_error       the control step failed (a corner's ray misses the target plane)
+11    record_error        the run folder could not be written (disk full, removed)
 130   interrupted         Ctrl-C
 ====  ==================  ==================================================
 """
@@ -53,7 +54,7 @@ from .target import Plate
 EXIT_CODES = {
     "converged": 0, "bad_input": 2, "not_converged": 3, "features_lost": 4, "command_refused": 5,
     "controller_silent": 6, "stale_pose": 7, "link_error": 8, "camera_error": 9, "control_error": 10,
-    "interrupted": 130,
+    "record_error": 11, "interrupted": 130,
 }
 DEFAULT_CONFIG = CONFIG_DIR / "cell.yaml"
 
@@ -397,6 +398,8 @@ def _classify(exc: BaseException) -> str:
         return "stale_pose"
     if isinstance(exc, FrameSourceError):
         return "camera_error"
+    if isinstance(exc, OSError):  # the link turns its socket errors into LinkError
+        return "record_error"
     return "link_error"
 
 
@@ -425,8 +428,8 @@ def summarize(events: list[dict], settings: ServoSettings, reason: str, paper_it
     for stage in ("frame", "grab", "detect", "control", "send", "wait", "record", "link"):
         vals = [e["ms"][stage] for e in events if e.get("ms", {}).get(stage) is not None]
         stages[stage] = round(float(np.median(vals)), 3) if vals else None
-    cycles = [sum(v for k, v in e["ms"].items() if k in ("frame", "grab", "detect", "record", "control", "link"))
-              for e in events if e.get("sent")]
+    # Wall time from one iteration's start to the next's: everything, recording included.
+    cycles = np.diff([e["t_s"] for e in events]) * 1000.0
     borders = [e["min_border_px"] for e in events if e.get("min_border_px") is not None]
     last = next((e for e in reversed(events) if e.get("e_final_px") is not None), None)
     return {
@@ -440,7 +443,7 @@ def summarize(events: list[dict], settings: ServoSettings, reason: str, paper_it
         "min_border_px": round(min(borders), 2) if borders else None,
         "software_ms_median": round(float(np.median(soft)), 3) if soft else None,
         "software_ms_p95": round(float(np.percentile(soft, 95)), 3) if soft else None,
-        "cycle_ms_median": round(float(np.median(cycles)), 3) if cycles else None,
+        "cycle_ms_median": round(float(np.median(cycles)), 3) if len(cycles) else None,
         "stage_ms_median": stages,
     }
 
@@ -468,11 +471,19 @@ def _observe(world: World, writer, k: int, clock) -> tuple[dict, Any]:
             "ms": ms}, det
 
 
-def _send(world: World, target: np.ndarray, ms: dict, clock):
-    """Send the flange target and wait for its acknowledgement; fills the link timings."""
+def _send(world: World, target: np.ndarray, ms: dict, clock, on_sent: Callable[[], None]):
+    """Send the flange target and wait for its acknowledgement; fills the link timings.
+    ``on_sent`` runs once the command is out (or after the exchange, if the link cannot tell)."""
     sent_at: list[float | None] = [None]
+
+    def sent() -> None:
+        sent_at[0] = clock()
+        on_sent()
+
     t0 = clock()
-    ack = _move(world.link, target, lambda: sent_at.__setitem__(0, clock()))
+    ack = _move(world.link, target, sent)
+    if sent_at[0] is None:
+        on_sent()
     ms["link"] = _ms(t0, clock())
     # A link that cannot say when its command was out: the whole exchange (send, motion,
     # acknowledgement) counts as "send", an upper bound on the software's part.
@@ -543,7 +554,7 @@ def run_servo(cfg: CellConfig, world: World, writer, on_iteration: Callable[[dic
             finish(ev)
             raise KeyboardInterrupt
         try:
-            ack = _send(world, step.b_T_f_target, ms, clock)
+            ack = _send(world, step.b_T_f_target, ms, clock, on_sent=writer.begin_frames)
         except BaseException as exc:  # the failed iteration is recorded, then the run stops
             ev.update(state=_classify(exc), error={"kind": type(exc).__name__, "message": str(exc)})
             finish(ev)
@@ -660,8 +671,8 @@ def summary_table(outcome: Outcome, run_dir: Path):
             ("all features in view", f"{s['all_features_in_view']} (closest to border {s['min_border_px']} px)"),
             ("software ms / iteration", f"median {s['software_ms_median']}, p95 {s['software_ms_p95']} "
                                         "(grab + detect + control + send)"),
-            ("cycle ms / iteration", f"median {s['cycle_ms_median']} (with frame exposure, recording, "
-                                     "motion and acknowledgement)"),
+            ("cycle ms / iteration", f"median {s['cycle_ms_median']} (wall time: with the camera, "
+                                     "motion, acknowledgement and recording)"),
             ("stage medians ms", ", ".join(f"{k} {v}" for k, v in s["stage_ms_median"].items())),
             ("run folder", str(run_dir))]
     if s.get("stop_command"):
@@ -876,7 +887,7 @@ def servo_cmd(
     line|spline|bezier replaces the config's image trajectory (eqs. 13-16). Prints
     the run folder. Exit codes: 0 converged, 2 bad input, 3 not converged (step limit
     or timeout), 4 features lost, 5 command refused, 6 controller silent, 7 stale
-    pose, 8 link error, 9 camera error, 10 control error, 130 interrupted (Ctrl-C).
+    pose, 8 link error, 9 camera error, 10 control error, 11 record error, 130 interrupted (Ctrl-C).
     """
     import typer
 

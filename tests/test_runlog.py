@@ -21,6 +21,9 @@ def test_round_trip_keeps_floats_exactly(tmp_path):
     V = np.array([0.1, -1 / 3, 2e-17, 1e300, -0.0, 5.0])
     name = w.write_frame(0, img)
     w.append({"k": 0, "frame": name, "V": V, "n": np.int64(4), "missing": float("nan")})
+    import cv2
+
+    assert np.array_equal(cv2.imread(str(w.path / name)), img)  # the frame is down before its line
     w.close({"reason": "converged", "exit_code": 0})
     run = read_run(w.path)
     assert run.start["format"] == FORMAT and not run.interrupted and not run.truncated_tail
