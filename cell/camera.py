@@ -69,7 +69,7 @@ class Camera:
     def in_view(self, uv_px: np.ndarray, margin_px: float = 0.0) -> bool:
         """All points inside the image by at least margin_px (NaN counts as outside)."""
         uv = np.asarray(uv_px, dtype=float).reshape(-1, 2)
-        return bool(np.all(uv >= margin_px) and np.all(uv <= self._size - margin_px))
+        return bool(((uv >= margin_px) & (uv <= self._size - margin_px)).all())
 
 
 def interaction_matrix(xy: np.ndarray, Z_m: np.ndarray) -> np.ndarray:
@@ -100,10 +100,28 @@ def interaction_matrix_px(camera: Camera, uv_px: np.ndarray, Z_m: np.ndarray) ->
     """Eq. 3: the image Jacobian in pixel units, (2N, 6): d(uv)/dt [px/s] = J V.
 
     Equal to the paper's J_img with x, y measured from the principal point and
-    f in px; for fx = fy it is diag(f) times :func:`interaction_matrix`.
+    f in px; in general each row of :func:`interaction_matrix` times fx or fy.
+    Written out (not as that product) because it runs every control step.
     """
-    L = interaction_matrix(camera.normalize(uv_px), Z_m)
-    return (L.reshape(-1, 2, 6) * camera._f[:, None]).reshape(-1, 6)
+    uv = np.asarray(uv_px, dtype=float).reshape(-1)
+    fx, fy = camera.fx_px, camera.fy_px
+    x = (uv[0::2] - camera.u0_px) / fx
+    y = (uv[1::2] - camera.v0_px) / fy
+    iz = 1.0 / np.asarray(Z_m, dtype=float)
+    xy = x * y
+    J = np.zeros((uv.size, 6))
+    Jx, Jy = J[0::2], J[1::2]
+    Jx[:, 0] = -fx * iz
+    Jx[:, 2] = fx * x * iz
+    Jx[:, 3] = fx * xy
+    Jx[:, 4] = -fx * (1.0 + x * x)
+    Jx[:, 5] = fx * y
+    Jy[:, 1] = -fy * iz
+    Jy[:, 2] = fy * y * iz
+    Jy[:, 3] = fy * (1.0 + y * y)
+    Jy[:, 4] = -fy * xy
+    Jy[:, 5] = -fy * x
+    return J
 
 
 def camera_from_section(sec: Section, name: str) -> Camera:

@@ -1,0 +1,75 @@
+"""Cost of one closed-loop simulation step (free and robot body) and of a whole Table 4 run.
+
+The bar (issue 2): a free-body step at most 0.1 ms median. For a ratio measured in
+the same run, a textbook version of the same free-body step (np.linalg.pinv and
+scipy.linalg.expm, as a toolbox would write it) runs beside ours. Corke's Python
+IBVS was measured at about 0.66 ms per step on this machine class (NOTES.md; not
+re-measured here: the toolbox is not a dependency).
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from scipy.linalg import expm
+
+from cell.camera import interaction_matrix
+from cell.planning import make_plan
+from cell.robot import robot_from_file
+from cell.scenario import load_scenario
+from cell.sim import SimSettings, make_controller, simulate
+from cell.study import run_case, table4_cases
+
+
+def textbook_free_step_ms(scn, n: int = 400) -> float:
+    """The same free-body SMC step written plainly: pinv by SVD, expm of the twist matrix."""
+    cam, plate = scn.camera, scn.plate
+    plan = make_plan("line", scn.f0_px, scn.fd_px, 4.0)
+    o_T_c = scn.o_T_c0.copy()
+    times = []
+    for k in range(n):
+        t0 = time.perf_counter()
+        c_T_o = np.linalg.inv(o_T_c)
+        P = (c_T_o[:3, :3] @ plate.corners_o().T).T + c_T_o[:3, 3]
+        uv = np.array([[cam.fx_px * p[0] / p[2] + cam.u0_px, cam.fy_px * p[1] / p[2] + cam.v0_px] for p in P])
+        f = uv.reshape(-1)
+        J = interaction_matrix(cam.normalize(uv), P[:, 2]) * np.repeat([[cam.fx_px], [cam.fy_px]], 4, 1).T.reshape(-1, 1)
+        fp, fdot = plan.at(k * 0.1)
+        e = f - fp
+        V = np.linalg.pinv(J) @ (fdot - 0.9 * e - 0.01 * np.sign(e))
+        M = np.zeros((4, 4))
+        M[:3, :3] = [[0, -V[5], V[4]], [V[5], 0, -V[3]], [-V[4], V[3], 0]]
+        M[:3, 3] = V[:3]
+        o_T_c = o_T_c @ expm(M * 0.1)
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times) * 1e3)
+
+
+def main() -> None:
+    robot = robot_from_file()
+    scn = load_scenario("test3")
+    plan = make_plan("line", scn.f0_px, scn.fd_px, 4.0)
+    free, rob = [], []
+    for _ in range(5):
+        free.append(np.median(simulate(scn, make_controller("smc", 0.9, 0.01), plan,
+                                       SimSettings(body="free", run_s=20.0)).step_wall_ms))
+        rob.append(np.median(simulate(scn, make_controller("smc", 0.9, 0.01), plan,
+                                      SimSettings(body="robot", run_s=20.0), robot).step_wall_ms))
+    ours_free = float(np.median(free))
+    textbook = textbook_free_step_ms(scn)
+    print(f"closed-loop step, free body:  {ours_free * 1000:7.1f} us median (bar: 100 us)")
+    print(f"closed-loop step, robot body: {float(np.median(rob)) * 1000:7.1f} us median")
+    print(f"textbook free-body step (pinv + expm), same run: {textbook * 1000:7.1f} us "
+          f"-> ours is {textbook / ours_free:.1f}x faster")
+    print("reference, not measured here: Corke's Python IBVS about 660 us per step (NOTES.md)")
+    t0 = time.perf_counter()
+    cases = table4_cases()
+    steps = sum(len(run_case(c, robot=robot).log.t_s) for c in cases)
+    wall = time.perf_counter() - t0
+    print(f"whole Table 4 ({len(cases)} cases incl. the tuned profile's duration search, {steps} recorded steps): "
+          f"{wall:.2f} s")
+
+
+if __name__ == "__main__":
+    main()
