@@ -153,10 +153,11 @@ def load_experiment(name_or_path: str) -> Experiment:
 
     path = resolve_named(name_or_path, "scenarios", "scenario")
     sec = Section(path, load_yaml(path))
-    sec.unknown_keys({"name", "initial_joints_deg", "initial_px", "desired_px", "paper_iterations"})
     if not sec.has("initial_joints_deg"):
         raise sec.error("initial_joints_deg", None,
-                        "the servo cell needs an experiment with the robot's initial joints (test5, test6)")
+                        "the servo cell needs an experiment with the robot's initial joints (test5, test6); "
+                        "this looks like a simulation scenario (cell simulate)")
+    sec.unknown_keys({"name", "initial_joints_deg", "initial_px", "desired_px", "paper_iterations"})
     pi = sec.raw("paper_iterations", None)
     return Experiment(sec.str("name", path.stem), np.array(sec.vector("initial_joints_deg", 6)),
                       _corners(sec, "initial_px"), _corners(sec, "desired_px"),
