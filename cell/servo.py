@@ -514,6 +514,7 @@ def run_servo(cfg: CellConfig, world: World, writer, on_iteration: Callable[[dic
     t_start = clock()
 
     def finish(ev: dict) -> None:
+        ev.setdefault("ms", {})["iteration"] = _ms(t_start + ev["t_s"], clock())  # wall time up to its line
         writer.append(ev)  # on disk before anything else happens
         events.append(ev)
         on_iteration(ev)
@@ -641,7 +642,7 @@ def _tell_stop(link) -> str | None:
 
 # --- the terminal ----------------------------------------------------------------------------
 
-PROGRESS_HEADER = "  it    |e| px   v mm/it (x y z)        w deg/it (x y z)     cycle ms  sw ms  state"
+PROGRESS_HEADER = "  it    |e| px   v mm/it (x y z)        w deg/it (x y z)      iter ms  sw ms  state"
 
 
 def progress_line(ev: dict) -> str:
@@ -649,7 +650,7 @@ def progress_line(ev: dict) -> str:
     V = ev.get("V")
     err = ev.get("e_final_px")
     ms = ev.get("ms", {})
-    cyc = sum(v for k, v in ms.items() if k in ("frame", "grab", "detect", "record", "control", "link"))
+    cyc = ms.get("iteration", float("nan"))
     twist = " " * 44 if V is None else (" ".join(f"{x * 1000:+6.2f}" for x in V[:3]) + "  "
                                         + " ".join(f"{math.degrees(x):+5.2f}" for x in V[3:]))
     err_s = "       -" if err is None else f"{err:8.2f}"
