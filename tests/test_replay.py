@@ -33,19 +33,21 @@ def test_fresh_run_replays_without_differences(fresh_run):
 def test_altered_frames_are_reported_with_exit_1(fresh_run, tmp_path):
     copy = tmp_path / "altered"
     shutil.copytree(fresh_run, copy)
-    k_blur, k_gone = 12, 25
-    img = cv2.imread(str(copy / f"frames/{k_blur:06d}.png"))
-    cv2.imwrite(str(copy / f"frames/{k_blur:06d}.png"), cv2.GaussianBlur(img, (0, 0), 2.5))
+    k_shift, k_gone = 12, 25  # shifted by 2 px (as a slipped camera would), emptied
+    img = cv2.imread(str(copy / f"frames/{k_shift:06d}.png"))
+    cv2.imwrite(str(copy / f"frames/{k_shift:06d}.png"), np.roll(img, 2, axis=1))
     img = cv2.imread(str(copy / f"frames/{k_gone:06d}.png"))
     cv2.imwrite(str(copy / f"frames/{k_gone:06d}.png"), np.full_like(img, int(np.median(img))))
     res = replay(copy)
     where = {(d.k, d.what) for d in res.differences}
-    assert (k_blur, "corners") in where and (k_blur, "twist") in where
+    assert (k_shift, "corners") in where and (k_shift, "twist") in where
+    shift = next(d for d in res.differences if d.k == k_shift and d.what == "corners")
+    assert abs(shift.size - 2.0) < 0.05
     assert (k_gone, "detection") in where
-    assert all(d.k in (k_blur, k_gone) or d.what == "twist" for d in res.differences)
+    assert all(d.k in (k_shift, k_gone) or d.what == "twist" for d in res.differences)
     p = subprocess.run([*CELL, "replay", str(copy)], capture_output=True, text=True, timeout=120)
     assert p.returncode == 1
-    assert f"iteration {k_blur}: corners differ" in p.stdout and f"iteration {k_gone}: detection differ" in p.stdout
+    assert f"iteration {k_shift}: corners differ" in p.stdout and f"iteration {k_gone}: detection differ" in p.stdout
 
 
 def test_a_killed_run_replays(tmp_path):
