@@ -24,6 +24,10 @@ match:
   min_quad_fit: 0.95      # min/max of (blob area, area of its 4-vertex polygon fit)
   min_convexity: 0.80     # hull perimeter / contour perimeter
   # Gates against the reference blob (wide enough for 35 deg of tilt):
+  # The plate's image area relative to the reference view's: [0.02, 25] admits the
+  # plate from 7 times the reference distance to a fifth of it (Tests 1-6 start at
+  # 1/16 of the reference area). Keeps small look-alikes out.
+  area_vs_reference: [0.02, 25.0]
   rectangularity_tol: 0.35      # |r - r_ref|, r = area / minimum bounding rectangle area
   circularity_rel_tol: 0.45     # |log((1 + c) / (1 + c_ref))|, c = 2 pi (mu20 + mu02) / A^2 - 1
   aspect_log_tol: 0.80          # |log(aspect / aspect_ref)| of the minimum bounding rectangle
@@ -57,7 +61,7 @@ corners:
   edge_margin_px: 4.0       # profiles keep this far from the corners
   edge_max_residual_px: 0.7 # edge points farther from the fitted line are outliers
   edge_min_inliers: 0.7     # fraction of good profiles needed near each end of each side
-  max_corner_shift_px: 4.0  # refined corner vs Harris peak
+  max_corner_shift_px: 4.0  # refined corner vs Harris peak (plus 2 sigma of the measured blur)
   # A corner closer than this to the image border is reported, not returned.
   border_margin_px: 2.0
 order:

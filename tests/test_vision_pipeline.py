@@ -355,3 +355,19 @@ def test_tracking_never_jumps_to_a_look_alike_when_the_plate_vanishes(params):
     assert not d.found and d.reason == vp.NO_MATCH
     det.reset()   # re-acquisition anywhere is an explicit decision
     assert det.detect(render_plate(SIM, SQUARE, gone, Nuisances(distractors=(twin,)))).found
+
+
+@pytest.mark.parametrize("blur_px", [2.0, 3.0])
+def test_heavy_blur_is_measured_and_does_not_bias_the_corners(params, blur_px):
+    """Profiles lengthen and keep clear of the rounded corners in proportion to the measured blur."""
+    T = pose_from_xyz_rpy([0.02, 0.01, 0.6], [0.4, 0.3, 0.5])
+    d = sim_detector(params).detect(render_plate(SIM, SQUARE, T, Nuisances(blur_sigma_px=blur_px)))
+    assert d.found and corner_errors_px(d.corners_px, SQUARE.features_px(SIM, T).reshape(4, 2)).max() < 0.1
+
+
+def test_a_look_alike_far_below_the_reference_size_is_not_the_plate(params):
+    gone = pose_from_xyz_rpy([0, 0, -1.0], [0, 0, 0])
+    tiny = Shape2D("square", (500.0, 500.0), 40.0, 20.0)   # 1 % of the reference view's area
+    assert 40.0**2 / 400.0**2 < params.area_vs_reference[0]
+    d = sim_detector(params).detect(render_plate(SIM, SQUARE, gone, Nuisances(distractors=(tiny,))))
+    assert d.reason == vp.NO_MATCH

@@ -99,6 +99,8 @@ def place_shapes(rng: np.random.Generator, camera: Camera, plate_poly: np.ndarra
         else:  # the smaller square
             size, aspect = plate_size_px * rng.uniform(0.25, 0.5), 1.0
         r = 0.75 * size
+        if 2 * r + 8 >= min(camera.width_px, camera.height_px):
+            continue   # does not fit in the image
         for _ in range(200):
             c = np.array([rng.uniform(r + 4, camera.width_px - r - 4), rng.uniform(r + 4, camera.height_px - r - 4)])
             clear_plate = np.all((c < lo - r - 8) | (c > hi + r + 8))

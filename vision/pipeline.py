@@ -67,6 +67,7 @@ class PipelineParams:
     ambiguity_area_ratio: float = 0.6
     tracking_ambiguity_cost: float = 0.5
     tracking_max_cost: float = 1.5
+    area_vs_reference: tuple[float, float] = (0.02, 25.0)
     near_match_widen: float = 2.0
     harris_window_px: int = 7
     harris_block_px: int = 3
@@ -87,7 +88,8 @@ class PipelineParams:
 _SECTIONS = {
     "segmentation": ("polarity", "scale", "gaussian_sigma_px", "retry_levels", "min_area_px", "max_blobs"),
     "match": ("min_solidity", "min_quad_fit", "min_convexity", "rectangularity_tol", "circularity_rel_tol",
-              "aspect_log_tol", "ambiguity_area_ratio", "tracking_ambiguity_cost", "tracking_max_cost", "near_match_widen"),
+              "aspect_log_tol", "ambiguity_area_ratio", "tracking_ambiguity_cost", "tracking_max_cost", "area_vs_reference",
+              "near_match_widen"),
     "corners": ("harris_window_px", "harris_block_px", "harris_ksize", "harris_k", "harris_min_ratio",
                 "edge_samples", "edge_half_px", "edge_margin_px", "edge_max_residual_px", "edge_min_inliers",
                 "max_corner_shift_px", "border_margin_px"),
@@ -123,6 +125,7 @@ def load_params(path: str | Path | None = None) -> PipelineParams:
         ambiguity_area_ratio=mat.num("ambiguity_area_ratio", d.ambiguity_area_ratio, positive=True, hi=1.0),
         tracking_ambiguity_cost=mat.num("tracking_ambiguity_cost", d.tracking_ambiguity_cost, nonneg=True),
         tracking_max_cost=mat.num("tracking_max_cost", d.tracking_max_cost, positive=True),
+        area_vs_reference=_area_range(mat, d.area_vs_reference),
         near_match_widen=mat.num("near_match_widen", d.near_match_widen, lo=1.0),
         harris_window_px=cor.int("harris_window_px", d.harris_window_px, lo=2, hi=64),
         harris_block_px=cor.int("harris_block_px", d.harris_block_px, lo=2, hi=15),
@@ -148,6 +151,13 @@ def _fractions(sec: Section, key: str, default: tuple[float, ...]) -> tuple[floa
     if any(not 0 < v <= 1 for v in values):
         raise sec.error(key, list(values), "every level must lie in (0, 1]")
     return values
+
+
+def _area_range(sec: Section, default: tuple[float, float]) -> tuple[float, float]:
+    lo, hi = sec.vector("area_vs_reference", 2, list(default))
+    if not 0 < lo < 1 < hi:
+        raise sec.error("area_vs_reference", [lo, hi], "expected [low, high] with 0 < low < 1 < high")
+    return lo, hi
 
 
 # ----------------------------------------------------------------------------- values
@@ -349,6 +359,7 @@ def matches_reference(b: Blob, ref: Blob, p: PipelineParams, widen: float = 1.0)
     """Shape gates against the reference blob (tolerances, times ``widen``, wide enough
     for 35 deg of tilt)."""
     return (is_plate_like(b, p)
+            and p.area_vs_reference[0] <= b.area / ref.area <= p.area_vs_reference[1]
             and abs(b.rectangularity - ref.rectangularity) <= widen * p.rectangularity_tol
             and abs(math.log((1 + b.circularity) / (1 + ref.circularity))) <= widen * p.circularity_rel_tol
             and abs(math.log(b.aspect / ref.aspect)) <= widen * p.aspect_log_tol)
@@ -449,51 +460,70 @@ def _line_intersections(lines: np.ndarray) -> np.ndarray | None:
 
 
 def refine_corners(grey: np.ndarray, corners_px: np.ndarray, dark: bool, p: PipelineParams,
-                   passes: int = 2) -> np.ndarray | None:
+                   passes: int = 2) -> tuple[np.ndarray, float] | None:
     """Sub-pixel corners: fit each side of the quadrilateral (clockwise, (4, 2) px) as a
     line through the edge points of intensity profiles across it, and intersect.
 
     Profiles are sampled bilinearly at full resolution, keep ``edge_margin_px`` away
     from the corners (where blur rounds the plate), and must cross from plate to
     background with the expected sign. The four sides are processed together as
-    arrays. Returns None when a side has too few good profiles near either end (a
-    hidden corner) or a corner moves more than ``max_corner_shift_px`` from the input.
+    arrays. The first pass uses few, long profiles to re-centre the lines and to
+    measure the edges' blur; the last pass uses ``edge_samples`` profiles per side,
+    lengthened and kept farther from the corners in proportion to that blur (a
+    blurred edge needs its plateaus in the profile, and a blurred corner is rounded
+    over about 2.5 sigma). Returns (corners, sigma px), or None when a side has too
+    few good profiles near either end (a hidden corner).
     """
     P = np.asarray(corners_px, dtype=float)
-    start = P.copy()
-    d = np.arange(-p.edge_half_px, p.edge_half_px + 1e-9, 0.5)
+    half, margin, sigma = 2.0 * p.edge_half_px, p.edge_margin_px, 0.0
     for k_pass in range(passes):
         last = k_pass == passes - 1
-        # Early passes only re-centre the profiles: a few per side are enough.
-        n = p.edge_samples if last else max(p.edge_samples // 3, 8)
+        n = p.edge_samples if last else max(p.edge_samples // 4, 8)
         q = max(n // 4, 1)
+        d = np.arange(-half, half + 1e-9, 0.5)
         a, b = P, np.roll(P, -1, axis=0)
         L = np.hypot(*(b - a).T)
-        if np.any(L < 4 * p.edge_margin_px + 4):
+        if np.any(L < 4 * margin + 4):
             return None
         tang = (b - a) / L[:, None]
         # Clockwise on screen, the outward normal of side a->b is the tangent turned by -90 deg.
         nrm = np.stack([tang[:, 1], -tang[:, 0]], axis=1)
-        t = (p.edge_margin_px / L)[:, None] + np.linspace(0.0, 1.0, n)[None, :] * (1 - 2 * p.edge_margin_px / L)[:, None]
+        t = (margin / L)[:, None] + np.linspace(0.0, 1.0, n)[None, :] * (1 - 2 * margin / L)[:, None]
         base = a[:, None, :] + t[:, :, None] * (b - a)[:, None, :]              # (4, n, 2)
         pts = base[:, :, None, :] + d[None, None, :, None] * nrm[:, None, None, :]  # (4, n, m, 2)
         prof, inside_img = bilinear(grey, pts[..., 0], pts[..., 1])
         off, ok = _edge_offsets(prof, d, dark)
         ok &= inside_img.all(axis=2)
         edge = base + off[:, :, None] * nrm[:, None, :]
-        lines, good = _fit_lines(edge, ok, p.edge_max_residual_px)
+        lines, good = _fit_lines(edge, ok, p.edge_max_residual_px if last else 2 * p.edge_max_residual_px)
         if lines is None:
             return None
         if last and (np.any(good[:, :q].mean(axis=1) < p.edge_min_inliers)
                      or np.any(good[:, -q:].mean(axis=1) < p.edge_min_inliers)):
             return None
+        if not last:
+            sigma = _edge_sigma(prof[good], d)
+            half = max(p.edge_half_px, 3.0 * sigma + 1.0)
+            margin = max(p.edge_margin_px, 2.5 * sigma + 1.0)
         new = _line_intersections(lines)
         if new is None:
             return None
         P = new
-    if np.max(np.hypot(*(P - start).T)) > p.max_corner_shift_px:
-        return None
-    return P
+    return P, sigma
+
+
+def _edge_sigma(prof: np.ndarray, d: np.ndarray) -> float:
+    """Blur (px) of edges from their profiles (k, m): the width of the 25-75 % part of
+    each normalised profile is 1.349 sigma for a Gaussian-blurred step (less a
+    pixel's own width). Counting samples in that band ignores texture and noise
+    far from the edge, which a gradient-spread estimate would not."""
+    if len(prof) == 0:
+        return 0.0
+    lo, hi = prof[:, :3].mean(axis=1, keepdims=True), prof[:, -3:].mean(axis=1, keepdims=True)
+    share = (prof - hi) / np.where(np.abs(lo - hi) > 1e-6, lo - hi, 1.0)
+    width = ((share > 0.25) & (share < 0.75)).sum(axis=1) * (d[1] - d[0])
+    w = np.sort(width)[len(width) // 4: max(3 * len(width) // 4, 1)].mean()   # trimmed mean
+    return float(math.sqrt(max((w / 1.349) ** 2 - 1.0 / 12, 0.0)))
 
 
 def bilinear(img: np.ndarray, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -792,9 +822,21 @@ class Detector:
 
 
 def _corners_of(grey: np.ndarray, blob: Blob, dark: bool, p: PipelineParams) -> np.ndarray | None:
-    """Harris on the matched blob's corners, then sub-pixel line-fit refinement (clockwise)."""
+    """The matched blob's four corners (clockwise), or None if fewer than 4 are real.
+
+    Harris must find a corner near each coarse corner of the blob; the sides are then
+    fitted from the coarse corners (under blur a Harris peak sits about 2 sigma
+    inside the corner, the side-fitted quad does not), and each refined corner must
+    lie within ``max_corner_shift_px`` + 2 sigma of its Harris corner: a rounded or
+    clipped corner is not where the sides meet."""
     coarse = to_full_res(blob.quad, p.scale)
     harris = harris_corners(grey, coarse, p)
     if harris is None:
         return None
-    return refine_corners(grey, harris, dark, p)
+    refined = refine_corners(grey, coarse, dark, p)
+    if refined is None:
+        return None
+    corners, sigma = refined
+    if np.max(np.hypot(*(corners - harris).T)) > p.max_corner_shift_px + 2.0 * sigma:
+        return None
+    return corners
