@@ -57,8 +57,8 @@ corners:
   # Sub-pixel refinement: the plate's sides are fitted as lines to edge points found
   # on short intensity profiles across them, and the corners are their intersections.
   edge_samples: 40          # profiles per side
-  edge_half_px: 3.5         # half-length of a profile
-  edge_margin_px: 4.0       # profiles keep this far from the corners
+  edge_half_px: 3.5         # least half-length of a profile (3 sigma + 1 under blur sigma; first pass 2x)
+  edge_margin_px: 4.0       # profiles keep at least this far from the corners (2.5 sigma + 1 under blur)
   edge_max_residual_px: 0.7 # edge points farther from the fitted line are outliers
   edge_min_inliers: 0.7     # fraction of good profiles needed near each end of each side
   max_corner_shift_px: 4.0  # refined corner vs Harris peak (plus 2 sigma of the measured blur)
