@@ -237,8 +237,11 @@ class IRC5Link:
             if attempt == 0 and on_sent is not None:
                 on_sent()
             try:
+                # A stop that overtook this command answers with its own, newer seq: the
+                # command was stopped too, and waiting for its own seq would only time out.
                 st = self._fetch(session, time.monotonic() + t.ack_timeout_s, f"ack of seq {seq}",
-                                 accept=lambda s: s.seq == seq and s.status != P.Status.READY)
+                                 accept=lambda s: (s.seq == seq and s.status != P.Status.READY)
+                                 or (s.seq > seq and s.status == P.Status.STOPPED))
                 self._note(st)
                 return st
             except _Expired as exc:
@@ -261,6 +264,8 @@ class IRC5Link:
         text = P.encode_command(P.Command(seq, cmd.p_mm, cmd.quat, cmd.speed_mm_s))
         with self._lock:
             st = self._exchange(self._main, seq, P.CMD_FILE, P.CMD_TMP, text, on_sent)
+        if st.seq != seq:
+            raise CommandRefused(P.Status.STOPPED, f"stopped by the stop command seq {st.seq}", seq)
         return require_done(RobotState.from_protocol(st))
 
     def stop(self) -> None:

@@ -315,6 +315,28 @@ def test_stop_halts_a_move_in_progress():
         link.stop()  # and after close
 
 
+def test_a_stop_that_overtakes_the_moves_answer_still_ends_the_move_stopped():
+    """The PC polls slowly: by its next look the state already answers the stop's newer seq."""
+    slow = fast_config(pc_poll_s=0.25, ack_timeout_s=1.5)
+    with cell(speedup=1.0, cfg=slow) as (mock, link):
+        target = shifted(link.read_state().b_T_f, dx_m=-0.045)
+        result = {}
+
+        def mover():
+            try:
+                link.move(target)
+            except CommandRefused as exc:
+                result["refused"] = exc
+
+        t = threading.Thread(target=mover)
+        t.start()
+        time.sleep(0.1)
+        link.stop()
+        t.join(5)
+        assert result["refused"].status == P.Status.STOPPED and result["refused"].seq == 1
+        assert mock.executed() == [1]
+
+
 def test_a_reboot_drops_the_sessions_and_the_link_reconnects():
     with cell() as (mock, link):
         walk(link, 2)
