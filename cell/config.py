@@ -147,6 +147,16 @@ class Section:
             out.append(tuple(float(v) for v in row))
         return tuple(out)
 
+    def pose(self, key: str, default: Any = ...):
+        """A pose ``{xyz_m: [x, y, z], rpy_deg: [roll, pitch, yaw]}`` (fixed-axis x-y-z) as a 4x4 matrix."""
+        import numpy as np
+
+        from .geometry import pose_from_xyz_rpy
+
+        p = self.sub(key, default)
+        p.unknown_keys({"xyz_m", "rpy_deg"})
+        return pose_from_xyz_rpy(p.vector("xyz_m", 3), np.radians(p.vector("rpy_deg", 3)))
+
     def unknown_keys(self, allowed: Iterable[str]) -> None:
         """Reject typos: a key that is not in ``allowed`` is an error, not silently ignored."""
         allowed = set(allowed)

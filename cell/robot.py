@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from .config import CONFIG_DIR, Section, load_yaml
-from .geometry import inv_T, make_T, pose_from_xyz_rpy, se3_log, twist_to_frame
+from .geometry import inv_T, make_T, se3_log, twist_to_frame
 
 
 @dataclass(frozen=True)
@@ -162,8 +162,7 @@ def robot_from_file(path: str | Path | None = None) -> Robot:
     qd = np.radians(sec.vector("joint_speed_max_deg_s", 6))
     if np.any(qd <= 0):
         raise sec.error("joint_speed_max_deg_s", list(np.degrees(qd)), "speed limits must be > 0")
-    ft = sec.sub("flange_T_camera", {})
-    f_T_c = pose_from_xyz_rpy(ft.vector("xyz_m", 3, [0, 0, 0]), ft.vector("rpy_rad", 3, [0, 0, 0]))
+    f_T_c = sec.pose("flange_T_camera") if sec.has("flange_T_camera") else np.eye(4)
     return Robot(
         d_m=dh_arr[:, 0] / 1000.0, a_m=dh_arr[:, 1] / 1000.0, alpha_rad=np.radians(dh_arr[:, 2]),
         offset_rad=np.radians(dh_arr[:, 3]), q_min_rad=qmin, q_max_rad=qmax, qd_max_rad_s=qd,

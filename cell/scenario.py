@@ -17,7 +17,7 @@ import numpy as np
 
 from .camera import Camera, load_camera
 from .config import CONFIG_DIR, ConfigError, Section, load_yaml, resolve_named
-from .geometry import inv_T, make_T, pose_from_xyz_rpy
+from .geometry import inv_T, make_T
 from .target import Plate
 
 
@@ -86,15 +86,7 @@ def pose_from_corners(camera: Camera, plate: Plate, uv_px: np.ndarray) -> tuple[
 
 
 def default_placement() -> np.ndarray:
-    sec = Section(CONFIG_DIR / "placement.yaml", load_yaml(CONFIG_DIR / "placement.yaml"))
-    p = sec.sub("b_T_o")
-    return pose_from_xyz_rpy(p.vector("xyz_m", 3), np.radians(p.vector("rpy_deg", 3)))
-
-
-def _pose(sec: Section, key: str) -> np.ndarray:
-    p = sec.sub(key)
-    p.unknown_keys({"xyz_m", "rpy_deg"})
-    return pose_from_xyz_rpy(p.vector("xyz_m", 3), np.radians(p.vector("rpy_deg", 3)))
+    return Section(CONFIG_DIR / "placement.yaml", load_yaml(CONFIG_DIR / "placement.yaml")).pose("b_T_o")
 
 
 def _corners(sec: Section, key: str, camera: Camera) -> np.ndarray:
@@ -128,13 +120,13 @@ def load_scenario(name_or_path: str) -> Scenario:
             raise sec.error(f"{which}_px", sec.raw(f"{which}_px", None),
                             f"give exactly one of {which}_px (pixel corners) or {which}_pose")
         if sec.has(f"{which}_pose"):
-            poses[which] = _pose(sec, f"{which}_pose")
+            poses[which] = sec.pose(f"{which}_pose")
         else:
             uv = _corners(sec, f"{which}_px", camera)
             poses[which], rms = pose_from_corners(camera, plate, uv)
             residual = max(residual, rms)
 
-    b_T_o = _pose(sec, "b_T_o") if sec.has("b_T_o") else default_placement()
+    b_T_o = sec.pose("b_T_o") if sec.has("b_T_o") else default_placement()
     g = sec.sub("gains", {})
     g.unknown_keys({"kp", "ks"})
     tg = {}

@@ -48,7 +48,6 @@ from .config import CONFIG_DIR, ConfigError, Section, load_yaml
 from .geometry import inv_T, se3_exp
 from .planning import TIME_SCALINGS, TRAJECTORIES, Plan, make_plan
 from .robot import Robot, robot_from_file, with_camera
-from .scenario import _pose  # the one reader of {xyz_m, rpy_deg} poses in config
 from .target import Plate
 
 EXIT_CODES = {
@@ -148,10 +147,10 @@ def _corners(sec: Section, key: str) -> np.ndarray:
 
 
 def load_experiment(name_or_path: str) -> Experiment:
-    """A Table 6 experiment (``test5``, ``test6`` or a YAML path) from config/scenarios/."""
+    """A Table 6 experiment (``test5``, ``test6`` or a YAML path) from config/experiments/."""
     from .config import resolve_named
 
-    path = resolve_named(name_or_path, "scenarios", "scenario")
+    path = resolve_named(name_or_path, "experiments", "experiment")
     sec = Section(path, load_yaml(path))
     if not sec.has("initial_joints_deg"):
         raise sec.error("initial_joints_deg", None,
@@ -210,7 +209,7 @@ def load_cell_config(path: str | Path | None = None, *, scenario: str | None = N
     except ConfigError as exc:
         raise sec.error("camera", cam_name, str(exc)) from None
     robot = robot_from_file(_path(sec, "robot", base, "robot.yaml"))
-    robot = with_camera(robot, _pose(sec, "flange_T_camera")) if sec.has("flange_T_camera") else robot
+    robot = with_camera(robot, sec.pose("flange_T_camera")) if sec.has("flange_T_camera") else robot
     pl = sec.sub("plate")
     pl.unknown_keys({"width_m", "height_m"})
     plate = Plate(pl.num("width_m", positive=True), pl.num("height_m", positive=True))
@@ -261,7 +260,7 @@ def load_cell_config(path: str | Path | None = None, *, scenario: str | None = N
                         f"must match the camera '{cam_name}' ({camera.width_px}x{camera.height_px})")
     if common["reference_image"] is None:
         raise ref.error("image", None, "the real cell needs a reference image (the desired view)")
-    return CellConfig(**common, b_T_o=_pose(sec, "target_plane") if sec.has("target_plane") else None,
+    return CellConfig(**common, b_T_o=sec.pose("target_plane") if sec.has("target_plane") else None,
                       experiment=None, source=source, irc5_path=_path(sec, "irc5", base))
 
 

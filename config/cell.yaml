@@ -9,7 +9,7 @@ robot: robot.yaml                    # Table 1
 flange_T_camera: {xyz_m: [0.0, -0.045, 0.035], rpy_deg: [0, 0, 0]}
 plate: {width_m: 0.1375, height_m: 0.0373}   # the experiments' object (NOTES.md)
 simulation:
-  scenario: test5                    # config/scenarios/test5.yaml or test6.yaml (Table 6)
+  scenario: test5                    # config/experiments/test5.yaml or test6.yaml (Table 6)
   speedup: 50                        # the mock arm moves this many times faster than the real one
   nuisances: null                    # simulated-camera nuisances (vision's SimulatedCamera); null = clean
   remove_plate_at_frame: null        # fault drill: the plate disappears from this frame on

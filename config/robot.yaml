@@ -18,4 +18,4 @@ dls_damping: 0.01
 # Flange to camera (tool) transform. The simulation assumes tTc = I (section 5.1).
 flange_T_camera:
   xyz_m: [0, 0, 0]
-  rpy_rad: [0, 0, 0]
+  rpy_deg: [0, 0, 0]

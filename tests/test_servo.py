@@ -82,8 +82,8 @@ def test_config_errors_name_file_field_and_value(tmp_path):
     bad.write_text(yaml.safe_dump(data))
     with pytest.raises(ConfigError, match="controller.kind"):
         load_cell_config(bad)
-    with pytest.raises(ConfigError, match="scenario"):
-        load_cell_config(scenario="test1")  # a simulation scenario has no robot joints
+    with pytest.raises(ConfigError, match=r"no such built-in experiment \(known: test5, test6\)"):
+        load_cell_config(scenario="test1")  # a simulation scenario (cell simulate), not an experiment
 
 
 def test_bad_config_exits_2_and_writes_nothing(tmp_path):
