@@ -22,7 +22,7 @@ from typing import Mapping
 
 import numpy as np
 
-from .config import CONFIG_DIR, ConfigError, Section, load_yaml
+from .config import CONFIG_DIR, Section, load_yaml
 
 # --- files --------------------------------------------------------------------------
 CMD_FILE = "cmd.txt"

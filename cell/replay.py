@@ -18,9 +18,8 @@ import cv2
 import numpy as np
 
 from .camera import Camera
-from .planning import Plan
 from .runlog import Run, RunFolderError, read_run
-from .servo import make_controller, plan_for, servo_settings_from_dict, servo_step
+from .servo import servo_settings_from_dict, servo_step, task_for
 
 CORNER_TOL_PX = 0.01
 TWIST_TOL = 1e-6  # m and rad per time unit (per iteration in the per-iteration reading)
@@ -88,8 +87,7 @@ def replay(run_dir: str | Path, *, corner_tol_px: float = CORNER_TOL_PX, twist_t
             diffs.append(Difference(-1, "reference", fd_rec.round(3).tolist(), fd.round(3).tolist(), d))
     else:
         fd = fd_rec
-    law = make_controller(settings)
-    plan: Plan | None = None
+    task = None
     max_c = max_v = 0.0
     n = 0
     for ev in run.events:
@@ -112,10 +110,10 @@ def replay(run_dir: str | Path, *, corner_tol_px: float = CORNER_TOL_PX, twist_t
         if new is None or ev.get("pose") is None:
             continue
         f = new.reshape(8)
-        if plan is None:
-            plan = plan_for(settings, f, fd)
-        step = servo_step(ev["k"], f, np.asarray(ev["pose"]["b_T_f"], float), plan=plan, law=law, camera=camera,
-                          f_T_c=f_T_c, settings=settings, b_T_o=b_T_o)
+        if task is None:
+            task = task_for(settings, camera, f, fd)
+        step = servo_step(ev["k"], f, np.asarray(ev["pose"]["b_T_f"], float), task=task, f_T_c=f_T_c,
+                          settings=settings, b_T_o=b_T_o)
         if ev.get("V") is None:
             continue
         dv = float(np.max(np.abs(np.asarray(ev["V"], float) - step.V)))

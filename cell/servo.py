@@ -8,7 +8,7 @@ trajectory to the reference features -> depth of each corner -> SMC twist (eq. 1
 pose -> record the iteration (fsync) -> next frame.
 
 The loop is the same in every world; only its two edges change (a frame source
-and a robot link, see ../shared/ARCHITECTURE.md). ``servo_step`` is the pure core;
+and a robot link, see docs/architecture.md). ``servo_step`` is the pure core;
 ``run_servo`` drives it over a source, a detector and a link and writes the run
 folder (cell/runlog.py).
 
@@ -43,12 +43,13 @@ from typing import Any, Callable
 
 import numpy as np
 
-from .camera import Camera, interaction_matrix_px, load_camera
+from .camera import Camera, load_camera
 from .config import CONFIG_DIR, ConfigError, Section, load_yaml
 from .geometry import inv_T, se3_exp
-from .planning import TIME_SCALINGS, TRAJECTORIES, Plan, make_plan
+from .planning import TIME_SCALINGS, TRAJECTORIES, make_plan
 from .robot import Robot, robot_from_file, with_camera
 from .target import Plate
+from .task import ServoTask
 
 EXIT_CODES = {
     "converged": 0, "bad_input": 2, "not_converged": 3, "features_lost": 4, "command_refused": 5,
@@ -316,29 +317,26 @@ def make_controller(settings: ServoSettings):
                    pdsmc=g if settings.controller == "pd-smc" else None)
 
 
-def plan_for(settings: ServoSettings, f0_px: np.ndarray, fd_px: np.ndarray) -> Plan:
-    """Planned once, from the first detection to the reference features."""
-    return make_plan(settings.plan_kind, f0_px, fd_px, settings.plan_steps * settings.dt,
+def task_for(settings: ServoSettings, camera: Camera, f0_px: np.ndarray, fd_px: np.ndarray) -> ServoTask:
+    """The servo task, declared once from the first detection to the reference features."""
+    plan = make_plan(settings.plan_kind, f0_px, fd_px, settings.plan_steps * settings.dt,
                      scaling=settings.plan_scaling)
+    return ServoTask(make_controller(settings), plan, camera)
 
 
-def servo_step(k: int, f_px: np.ndarray, b_T_f: np.ndarray, *, plan: Plan, law, camera: Camera, f_T_c: np.ndarray,
+def servo_step(k: int, f_px: np.ndarray, b_T_f: np.ndarray, *, task: ServoTask, f_T_c: np.ndarray,
                settings: ServoSettings, b_T_o: np.ndarray | None) -> Step:
     """The control part of iteration k: twist (eq. 11) and the next flange target."""
     b_T_c = b_T_f @ f_T_c
-    uv = f_px.reshape(4, 2)
     if settings.depth_mode == "plane":
-        Z = depths_from_plane(camera, uv, b_T_c, b_T_o)
+        Z = depths_from_plane(task.camera, f_px.reshape(4, 2), b_T_c, b_T_o)
     else:
         Z = np.full(4, settings.depth_m)
-    t = k * settings.dt
-    f_plan, fdot_plan = plan.at(t)
-    ref = f_plan if law.tracks_plan else plan.fd_px
-    J_hat = interaction_matrix_px(camera, uv, Z)
-    V = law.twist(f_px, ref, fdot_plan if law.tracks_plan else np.zeros(8), J_hat, settings.dt)
-    b_T_c_target = b_T_c @ se3_exp(V, settings.dt)
-    return Step(k, f_px, f_plan, fdot_plan, f_px - f_plan, float(np.linalg.norm(f_px - plan.fd_px)), Z, V,
-                b_T_c, b_T_c_target, b_T_c_target @ inv_T(f_T_c))
+    ts = task.step(f_px, Z, k * settings.dt, settings.dt)
+    b_T_c_target = b_T_c @ se3_exp(ts.V, settings.dt)
+    return Step(k, f_px, ts.f_plan_px, ts.fdot_plan_px_s, f_px - ts.f_plan_px,
+                float(np.linalg.norm(f_px - task.plan.fd_px)), Z, ts.V, b_T_c, b_T_c_target,
+                b_T_c_target @ inv_T(f_T_c))
 
 
 def settle_iteration(errors_px: list[float], threshold_px: float) -> int | None:
@@ -506,9 +504,8 @@ def run_servo(cfg: CellConfig, world: World, writer, on_iteration: Callable[[dic
     failure, Ctrl-C) no further command is sent and the controller is told to stop.
     """
     s = cfg.servo
-    law = make_controller(s)
     events: list[dict] = []
-    plan: Plan | None = None
+    task: ServoTask | None = None
     streak = 0
     t_start = clock()
 
@@ -519,7 +516,7 @@ def run_servo(cfg: CellConfig, world: World, writer, on_iteration: Callable[[dic
         on_iteration(ev)
 
     def iteration(k: int, state, interrupted: "_DeferredSigint"):
-        nonlocal plan, streak
+        nonlocal task, streak
         ev: dict[str, Any] = {"k": k, "t_s": clock() - t_start, "state": "tracking", "sent": False,
                               "pose": state_record(state)}
         obs, det = _observe(world, writer, k, clock)
@@ -531,12 +528,12 @@ def run_servo(cfg: CellConfig, world: World, writer, on_iteration: Callable[[dic
             raise _Stop("features_lost", f"frame {k}: plate not found ({det.reason})")
         f = np.asarray(det.corners_px, float).reshape(8)
         ev["min_border_px"] = float(np.min(cfg.camera.border_distance_px(f.reshape(4, 2))))
-        if plan is None:  # planned once, from the first detection (section 3)
-            plan = plan_for(s, f, world.fd_px)
+        if task is None:  # planned once, from the first detection (section 3)
+            task = task_for(s, cfg.camera, f, world.fd_px)
         t0 = clock()
         try:
-            step = servo_step(k, f, np.asarray(state.b_T_f), plan=plan, law=law, camera=cfg.camera,
-                              f_T_c=cfg.robot.f_T_c, settings=s, b_T_o=world.b_T_o)
+            step = servo_step(k, f, np.asarray(state.b_T_f), task=task, f_T_c=cfg.robot.f_T_c, settings=s,
+                              b_T_o=world.b_T_o)
         except ValueError as exc:
             ev.update(state="control_error", error={"kind": type(exc).__name__, "message": str(exc)})
             finish(ev)

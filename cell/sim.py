@@ -1,8 +1,8 @@
 """The closed-loop simulator of section 5.1: geometry only, no images, no I/O.
 
-Each step (dt_s, 0.1 s by default): project the plate into the camera, take the
-reference from the plan (or the fixed desired features), estimate the depth,
-build J_hat (eq. 3), compute the twist V, hold it over dt. Two bodies:
+Each step (dt_s, 0.1 s by default): project the plate into the camera, choose the
+depths the controller is given, step the servo task (cell/task.py: reference, J_hat
+of eq. 3, twist V), hold V over dt. Two bodies:
 ``robot`` (the IRB 1200 carries the camera: joint rates by eq. 12, the whole
 vector scaled into the Table 1 speed limits) and ``free`` (the camera pose moves
 by the exact SE(3) exponential of V over dt).
@@ -19,12 +19,12 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from .camera import interaction_matrix_px
 from .control import IBVS, PDSMC, SMC
 from .geometry import inv_T, make_T, se3_exp
 from .planning import Plan, make_plan
 from .robot import Robot
 from .scenario import Disturbance, Scenario
+from .task import ServoTask
 
 DEPTH_MODES = ("true", "desired", "fixed", "estimated")
 BODIES = ("robot", "free")
@@ -99,12 +99,11 @@ def simulate(scn: Scenario, controller, plan: Plan, settings: SimSettings, robot
     else:
         q = np.full(6, np.nan)
         o_T_c = scn.o_T_c0.copy()
-    controller.reset()
+    task = ServoTask(controller, plan, cam, settings.feedforward)
 
     rec = {k: np.full((n,) + s, np.nan) for k, s in dict(
         t_s=(), f_px=(8,), f_ref_px=(8,), f_plan_px=(8,), e_px=(8,), V=(6,), q_rad=(6,), qd_rad_s=(6,),
         speed_ratio=(), o_T_c=(4, 4), Z_m=(4,), Z_hat_m=(4,), step_wall_ms=()).items()}
-    zeros8 = np.zeros(8)
     lost = False
     k = 0
     for k in range(n):
@@ -113,14 +112,11 @@ def simulate(scn: Scenario, controller, plan: Plan, settings: SimSettings, robot
         c_P = plate.corners_in_camera(inv_T(o_T_c))
         f = cam.project(c_P).reshape(8)
         Z = c_P[:, 2]
-        f_plan, fdot_plan = plan.at(t)
-        if settings.feedforward == "sampled":
-            fdot_plan = plan.sampled_rate(t, dt)
-        f_ref, fdot_ref = (f_plan, fdot_plan) if controller.tracks_plan else (fd, zeros8)
-        rec["t_s"][k], rec["f_px"][k], rec["f_plan_px"][k], rec["f_ref_px"][k] = t, f, f_plan, f_ref
-        rec["e_px"][k], rec["o_T_c"][k], rec["Z_m"][k], rec["q_rad"][k] = f - f_ref, o_T_c, Z, q
+        rec["t_s"][k], rec["f_px"][k], rec["o_T_c"][k], rec["Z_m"][k], rec["q_rad"][k] = t, f, o_T_c, Z, q
         if not cam.in_view(f.reshape(4, 2)):
-            lost = True  # a real cell loses the features here: stop, no twist
+            lost = True  # a real cell loses the features here: stop (the task's twist would be zero)
+            ts = task.lost(t, dt)
+            rec["f_plan_px"][k], rec["f_ref_px"][k] = ts.f_plan_px, ts.f_ref_px
             rec["step_wall_ms"][k] = (time.perf_counter() - t0) * 1e3
             break
         if settings.depth == "true":
@@ -133,8 +129,9 @@ def simulate(scn: Scenario, controller, plan: Plan, settings: SimSettings, robot
             Z_hat = _estimate_depths(scn, f)
         if settings.disturbance is not None:
             Z_hat = settings.disturbance.apply(Z_hat, t)
-        J_hat = interaction_matrix_px(cam, f, Z_hat)
-        V = controller.twist(f, f_ref, fdot_ref, J_hat, dt)
+        ts = task.step(f, Z_hat, t, dt)
+        V = ts.V
+        rec["f_plan_px"][k], rec["f_ref_px"][k], rec["e_px"][k] = ts.f_plan_px, ts.f_ref_px, ts.e_px
         rec["Z_hat_m"][k], rec["V"][k] = Z_hat, V
         if use_robot:
             b_T_c = scn.b_T_o @ o_T_c

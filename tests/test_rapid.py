@@ -120,7 +120,7 @@ def test_state_value_order_agrees():
 def test_file_names_agree_with_the_doc():
     names = {r[0] for r in doc_table("Folder and files")}
     assert names == {P.CMD_FILE, P.CMD_TMP, P.STOP_FILE, P.STOP_TMP, P.STATE_FILE, P.STATE_TMP}
-    assert f"HOME:/<folder>" in DOC and f"default `{CFG.folder}`" in DOC
+    assert "HOME:/<folder>" in DOC and f"default `{CFG.folder}`" in DOC
 
 
 def test_doc_states_the_sequence_range():

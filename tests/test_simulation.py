@@ -16,7 +16,7 @@ from cell.robot import robot_from_file
 from cell.scenario import Scenario, load_scenario
 from cell.sim import SimSettings, simulate
 from cell.geometry import pose_from_xyz_rpy
-from cell.study import Case, run_case, table4_cases
+from cell.study import run_case, table4_cases
 from cell.target import Plate
 
 CAM = load_camera("sim")

@@ -8,7 +8,7 @@ import pytest
 
 from cell.camera import load_camera
 from cell.config import ConfigError
-from cell.geometry import inv_T, make_T, pose_from_xyz_rpy
+from cell.geometry import make_T, pose_from_xyz_rpy
 from vision import pipeline as vp
 from vision.pipeline import Detector, ReferenceImageError, load_params
 from vision.render import Appearance, Nuisances, Shape2D, render_plate
