@@ -17,28 +17,14 @@ import json
 from pathlib import Path
 
 import cv2
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+from . import plots
+from .geometry import rpy_from_T
+from .runlog import Run, read_run
 
-from .geometry import rpy_from_T  # noqa: E402
-from .runlog import Run, read_run  # noqa: E402
-
-FIG_W_PX, FIG_H_PX, DPI = 960, 600, 100
+FIG_W_PX, FIG_H_PX = plots.FIG_W_PX, plots.FIG_H_PX
 FIGURES = ("views", "image_trajectory", "camera_pose", "velocity_errors", "cartesian_path")
-COLORS = ("tab:red", "tab:green", "tab:blue", "tab:orange")
-
-
-def _figure(nrows: int = 1, ncols: int = 1, **kw):
-    return plt.subplots(nrows, ncols, figsize=(FIG_W_PX / DPI, FIG_H_PX / DPI), dpi=DPI, **kw)
-
-
-def _save(fig, path: Path) -> None:
-    # No bbox_inches="tight": every figure keeps exactly FIG_W_PX x FIG_H_PX.
-    fig.savefig(path, dpi=DPI)
-    plt.close(fig)
 
 
 def _image_size(run: Run) -> tuple[int, int]:
@@ -47,7 +33,7 @@ def _image_size(run: Run) -> tuple[int, int]:
 
 
 def fig_views(run: Run, path: Path) -> None:
-    fig, axes = _figure(1, 2)
+    fig, axes = plots.figure(1, 2)
     framed = [e for e in run.events if e.get("frame")]
     for ax, ev, title in zip(axes, (framed[:1], framed[-1:]), ("initial view", "final view")):
         ax.set_axis_off()
@@ -68,29 +54,14 @@ def fig_views(run: Run, path: Path) -> None:
                 ax.annotate(str(i + 1), (u, v), color="red", xytext=(4, -4), textcoords="offset points")
         ax.set_title(f"{title} (frame {ev[0]['k']})")
     fig.subplots_adjust(left=0.01, right=0.99, wspace=0.04)
-    _save(fig, path)
+    plots.save(fig, path)
 
 
 def fig_image_trajectory(run: Run, path: Path) -> None:
-    W, H = _image_size(run)
-    f = run.series("f_px").reshape(-1, 4, 2) if run.events else np.empty((0, 4, 2))
-    fp = run.series("f_plan_px").reshape(-1, 4, 2) if run.events else np.empty((0, 4, 2))
-    fd = np.asarray(run.start.get("fd_px", np.full(8, np.nan)), float).reshape(4, 2)
-    fig, ax = _figure()
-    for i in range(4):
-        ax.plot(f[:, i, 0], f[:, i, 1], "-", color=COLORS[i], lw=1.5, label=f"corner {i + 1}")
-        ax.plot(fp[:, i, 0], fp[:, i, 1], "--", color=COLORS[i], lw=0.8)
-        if len(f):
-            ax.plot(f[0, i, 0], f[0, i, 1], "o", color=COLORS[i])
-        ax.plot(fd[i, 0], fd[i, 1], "x", color=COLORS[i], ms=9)
-    ax.set_xlim(0, W)
-    ax.set_ylim(H, 0)  # image rows grow downwards
-    ax.set_aspect("equal")
-    ax.set_xlabel("u (px)")
-    ax.set_ylabel("v (px)")
-    ax.set_title("image trajectory (solid: measured, dashed: planned, o start, x desired)")
-    ax.legend(loc="lower right", fontsize=8)
-    _save(fig, path)
+    f = run.series("f_px") if run.events else np.empty((0, 8))
+    fp = run.series("f_plan_px") if run.events else np.empty((0, 8))
+    fd = np.asarray(run.start.get("fd_px", np.full(8, np.nan)), float)
+    plots.image_trajectory(path, f, fp, fd, _image_size(run))
 
 
 def _camera_poses(run: Run) -> np.ndarray:
@@ -100,7 +71,7 @@ def _camera_poses(run: Run) -> np.ndarray:
 def fig_camera_pose(run: Run, path: Path) -> None:
     T = _camera_poses(run)
     k = np.arange(len(T))
-    fig, (a1, a2) = _figure(2, 1, sharex=True)
+    fig, (a1, a2) = plots.figure(2, 1, sharex=True)
     for j, name in enumerate("xyz"):
         a1.plot(k, T[:, j, 3] * 1000.0, label=name)
     rpy = np.degrees(np.unwrap(np.array([rpy_from_T(t) for t in T]), axis=0)) if len(T) else np.empty((0, 3))
@@ -113,7 +84,7 @@ def fig_camera_pose(run: Run, path: Path) -> None:
     for a in (a1, a2):
         a.grid(alpha=0.3)
         a.legend(fontsize=8, loc="upper right")
-    _save(fig, path)
+    plots.save(fig, path)
 
 
 def fig_velocity_errors(run: Run, path: Path) -> None:
@@ -121,47 +92,12 @@ def fig_velocity_errors(run: Run, path: Path) -> None:
     f = run.series("f_px") if run.events else np.empty((0, 8))
     fd = np.asarray(run.start.get("fd_px", np.full(8, np.nan)), float)
     dt = float(run.start.get("servo", {}).get("dt", 1.0))
-    unit = "iter" if dt == 1.0 else "s"
-    k = np.arange(len(V))
-    fig, (a1, a2, a3) = _figure(3, 1, sharex=True)
-    for j, name in enumerate(("vx", "vy", "vz")):
-        a1.plot(k, V[:, j] * 1000.0 if len(V) else [], label=name)
-    for j, name in enumerate(("wx", "wy", "wz")):
-        a2.plot(k, np.degrees(V[:, 3 + j]) if len(V) else [], label=name)
-    for j in range(8):
-        a3.plot(k, (f - fd)[:, j] if len(f) else [], color=COLORS[j // 2], ls="-" if j % 2 == 0 else "--",
-                label=f"{'uv'[j % 2]}{j // 2 + 1}")
-    a1.set_ylabel(f"v (mm/{unit})")
-    a2.set_ylabel(f"w (deg/{unit})")
-    a3.set_ylabel("f - fd (px)")
-    a3.set_xlabel("iteration")
-    a1.set_title("camera velocity (camera frame) and feature errors")
-    for a in (a1, a2, a3):
-        a.grid(alpha=0.3)
-        a.legend(fontsize=7, loc="upper right", ncol=4 if a is a3 else 3)
-    _save(fig, path)
+    plots.velocity_errors(path, np.arange(len(V)), V, f - fd, x_label="iteration", per="iter" if dt == 1.0 else "s")
 
 
 def fig_cartesian_path(run: Run, path: Path) -> None:
-    T = _camera_poses(run)
-    p = T[:, :3, 3] * 1000.0
-    fig = plt.figure(figsize=(FIG_W_PX / DPI, FIG_H_PX / DPI), dpi=DPI)
-    ax = fig.add_subplot(projection="3d")
-    if len(p):
-        ax.plot(p[:, 0], p[:, 1], p[:, 2], "-", color="tab:blue", label="camera centre")
-        ax.scatter(*p[0], color="tab:green", label="start")
-        ax.scatter(*p[-1], color="tab:red", label="end")
-        ax.legend(fontsize=8)
-        # One scale on all three axes, so a straight path looks straight.
-        mid, half = (p.max(0) + p.min(0)) / 2, max(float(np.ptp(p, axis=0).max()) / 2, 1.0)
-        ax.set_xlim(mid[0] - half, mid[0] + half)
-        ax.set_ylim(mid[1] - half, mid[1] + half)
-        ax.set_zlim(mid[2] - half, mid[2] + half)
-    ax.set_xlabel("x (mm)")
-    ax.set_ylabel("y (mm)")
-    ax.set_zlabel("z (mm)")
-    ax.set_title("camera path in Cartesian space (robot base frame)")
-    _save(fig, path)
+    plots.cartesian_path(path, _camera_poses(run)[:, :3, 3] * 1000.0,
+                         title="camera path in Cartesian space (robot base frame)")
 
 
 DRAW = {"views": fig_views, "image_trajectory": fig_image_trajectory, "camera_pose": fig_camera_pose,

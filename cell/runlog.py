@@ -30,10 +30,11 @@ import uuid
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import cv2
 import numpy as np
+
+from .files import atomic_write, fsync_dir, fsync_write, jsonable  # noqa: F401 (re-exported)
 
 FORMAT = "cell-run/1"
 START, EVENTS, STOP, CONFIG, REFERENCE, FRAMES = (
@@ -42,47 +43,6 @@ START, EVENTS, STOP, CONFIG, REFERENCE, FRAMES = (
 
 class RunFolderError(ValueError):
     """A run folder is missing, not a run folder, or corrupt before its last line."""
-
-
-def jsonable(value: Any) -> Any:
-    """numpy arrays and scalars -> plain lists and floats (repr round-trips floats exactly)."""
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, (np.floating, np.integer, np.bool_)):
-        return value.item()
-    if isinstance(value, dict):
-        return {str(k): jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [jsonable(v) for v in value]
-    if isinstance(value, float) and not np.isfinite(value):
-        return None  # JSON has no NaN; a missing value is what it means here
-    return value
-
-
-def _fsync_write(path: Path, data: bytes) -> None:
-    with open(path, "wb") as fh:
-        fh.write(data)
-        fh.flush()
-        os.fsync(fh.fileno())
-
-
-def _fsync_dir(path: Path) -> None:
-    try:
-        fd = os.open(path, os.O_RDONLY)
-    except OSError:  # pragma: no cover - platforms without directory fds
-        return
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
-def atomic_write(path: Path, data: bytes) -> None:
-    """Commit a whole file or nothing: write a temporary name, fsync, rename over the target."""
-    tmp = path.with_name(path.name + ".tmp")
-    _fsync_write(tmp, data)
-    os.replace(tmp, path)
-    _fsync_dir(path.parent)
 
 
 def encode_png(image: np.ndarray) -> bytes:
@@ -128,11 +88,11 @@ class RunWriter:
         for name, text in (extra_files or {}).items():
             atomic_write(self.path / name, text.encode())
         if reference_bgr is not None:
-            _fsync_write(self.path / REFERENCE, encode_png(reference_bgr))
+            fsync_write(self.path / REFERENCE, encode_png(reference_bgr))
             doc["reference_image"] = REFERENCE
         atomic_write(self.path / START, json.dumps(jsonable(doc), indent=1).encode())
         self._events = open(self.path / EVENTS, "ab")
-        _fsync_dir(self.path)
+        fsync_dir(self.path)
         self.n_events = 0
         self.closed = False
         # Frames are encoded and synced by one worker, started by begin_frames() (the loop
@@ -144,8 +104,8 @@ class RunWriter:
         self._pending: list[Future] = []
 
     def _store_frame(self, rel: str, image: np.ndarray) -> None:
-        _fsync_write(self.path / rel, encode_png(image))
-        _fsync_dir(self.path / FRAMES)  # the new name survives a power loss too
+        fsync_write(self.path / rel, encode_png(image))
+        fsync_dir(self.path / FRAMES)  # the new name survives a power loss too
 
     def write_frame(self, index: int, image: np.ndarray) -> str:
         """Store a frame losslessly (``image`` must not change after); returns its name

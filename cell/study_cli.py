@@ -14,7 +14,7 @@ import typer
 
 from .config import ConfigError
 from .geometry import rpy_from_T
-from .runlog import atomic_write, jsonable
+from .files import atomic_write, jsonable
 from .study import Case, CaseResult, paper_figures, run_case, table4_cases
 from . import plots
 

@@ -36,6 +36,24 @@ def shifted(T: np.ndarray, dx_m=0.0, dy_m=0.0, dz_m=0.0) -> np.ndarray:
     return out
 
 
+def stop_during_move(link, target, after_s: float) -> dict:
+    """Move in a thread, send a stop after_s later; {'refused': CommandRefused} if the move was refused."""
+    result = {}
+
+    def mover():
+        try:
+            link.move(target)
+        except CommandRefused as exc:
+            result["refused"] = exc
+
+    t = threading.Thread(target=mover)
+    t.start()
+    time.sleep(after_s)
+    link.stop()
+    t.join(5)
+    return result
+
+
 def raw(link, seq, p_mm, quat, speed=100.0) -> None:
     """Write a command over FTP without the PC's check."""
     text = P.encode_command(P.Command(seq, tuple(p_mm), tuple(quat), speed))
@@ -292,20 +310,7 @@ def test_a_program_restart_between_moves_is_harmless():
 def test_stop_halts_a_move_in_progress():
     with cell(speedup=1.0) as (mock, link):
         start = link.read_state().b_T_f
-        target = shifted(start, dx_m=-0.045)  # 0.45 s at 100 mm/s
-        result = {}
-
-        def mover():
-            try:
-                link.move(target)
-            except CommandRefused as exc:
-                result["refused"] = exc
-
-        t = threading.Thread(target=mover)
-        t.start()
-        time.sleep(0.15)
-        link.stop()
-        t.join(5)
+        result = stop_during_move(link, shifted(start, dx_m=-0.045), after_s=0.15)  # 0.45 s at 100 mm/s
         assert result["refused"].status == P.Status.STOPPED and result["refused"].seq == 1
         travelled = start[0, 3] - mock.true_b_T_f()[0, 3]
         assert 0.001 < travelled < 0.044
@@ -319,20 +324,7 @@ def test_a_stop_that_overtakes_the_moves_answer_still_ends_the_move_stopped():
     """The PC polls slowly: by its next look the state already answers the stop's newer seq."""
     slow = fast_config(pc_poll_s=0.25, ack_timeout_s=1.5)
     with cell(speedup=1.0, cfg=slow) as (mock, link):
-        target = shifted(link.read_state().b_T_f, dx_m=-0.045)
-        result = {}
-
-        def mover():
-            try:
-                link.move(target)
-            except CommandRefused as exc:
-                result["refused"] = exc
-
-        t = threading.Thread(target=mover)
-        t.start()
-        time.sleep(0.1)
-        link.stop()
-        t.join(5)
+        result = stop_during_move(link, shifted(link.read_state().b_T_f, dx_m=-0.045), after_s=0.1)
         assert result["refused"].status == P.Status.STOPPED and result["refused"].seq == 1
         assert mock.executed() == [1]
 

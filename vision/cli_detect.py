@@ -10,13 +10,14 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from pathlib import Path
 from typing import Optional
 
 import cv2
 import numpy as np
 import typer
+
+from cell.files import atomic_write
 
 from .pipeline import Detection, Detector, ReferenceImageError, load_params
 from .sources import IMAGE_EXTENSIONS
@@ -76,15 +77,9 @@ def annotate(image: np.ndarray, d: Detection) -> np.ndarray:
 
 def write_json_atomic(path: Path, data: dict) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as f:
-            # One line per image: easy to read and to diff.
-            f.write("{\n" + ",\n".join(f" {json.dumps(k)}: {json.dumps(v)}" for k, v in data.items()) + "\n}\n")
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    # One line per image: easy to read and to diff.
+    text = "{\n" + ",\n".join(f" {json.dumps(k)}: {json.dumps(v)}" for k, v in data.items()) + "\n}\n"
+    atomic_write(path, text.encode())
 
 
 def detect_cmd(
