@@ -16,7 +16,7 @@ import time
 import numpy as np
 from rich.console import Console
 
-from cell.servo import experiment_geometry, load_cell_config, make_controller, plan_for, servo, servo_step
+from cell.servo import experiment_geometry, load_cell_config, servo, servo_step, task_for
 from cell.geometry import inv_T
 
 
@@ -26,12 +26,11 @@ def control_step_us(n: int = 2000) -> float:
     b_T_f = cfg.robot.fk(np.radians(cfg.experiment.q0_deg))
     f = cfg.plate.features_px(cfg.camera, inv_T(b_T_f @ cfg.robot.f_T_c) @ b_T_o)
     fd = cfg.plate.features_px(cfg.camera, c_T_o_d)
-    plan, law = plan_for(cfg.servo, f, fd), make_controller(cfg.servo)
+    task = task_for(cfg.servo, cfg.camera, f, fd)
     t = []
     for k in range(n):
         t0 = time.perf_counter()
-        servo_step(k % 50, f, b_T_f, plan=plan, law=law, camera=cfg.camera, f_T_c=cfg.robot.f_T_c,
-                   settings=cfg.servo, b_T_o=b_T_o)
+        servo_step(k % 50, f, b_T_f, task=task, f_T_c=cfg.robot.f_T_c, settings=cfg.servo, b_T_o=b_T_o)
         t.append(time.perf_counter() - t0)
     return float(np.median(t) * 1e6)
 

@@ -291,3 +291,15 @@ def test_fresh_frames_drop_the_queued_ones_and_time_them_apart(tmp_path):
     assert [f.index for f in frames] == [2, 5] and frames[1].image[0, 0, 0] == 150
     start, end = src.camera_wait()
     assert t0 <= start <= end <= time.perf_counter()
+
+
+def test_the_servo_benchmark_still_runs_its_control_step():
+    # benchmarks/bench_servo.py calls the loop's own functions; this keeps it in step with them
+    # (it measures nothing here: speed is `python benchmarks/run.py servo`).
+    import importlib.util
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "bench_servo.py"
+    spec = importlib.util.spec_from_file_location("bench_servo", path)
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    assert bench.control_step_us(n=3) > 0
