@@ -28,15 +28,18 @@ TWIST_TOL = 1e-6  # m and rad per time unit (per iteration in the per-iteration 
 @dataclass(frozen=True)
 class Difference:
     k: int  # iteration (-1: the reference)
-    what: str  # "reference", "detection", "corners", "twist"
+    what: str  # "reference", "frame", "detection", "corners", "twist"
     recorded: object
     replayed: object
     size: float  # largest absolute difference (px or twist units); inf when one side is missing
 
     def line(self) -> str:
-        size = "missing on one side" if not np.isfinite(self.size) else f"{self.size:.3g}"
         where = "reference" if self.k < 0 else f"iteration {self.k}"
-        return f"{where}: {self.what} differ ({size}); recorded {self.recorded}, replayed {self.replayed}"
+        if self.what == "frame":  # recorded: its name; replayed: what is wrong with it
+            return f"{where}: frame {self.recorded} {self.replayed}"
+        size = "missing on one side" if not np.isfinite(self.size) else f"{self.size:.3g}"
+        verb = "differ" if self.what == "corners" else "differs"
+        return f"{where}: {self.what} {verb} ({size}); recorded {self.recorded}, replayed {self.replayed}"
 
 
 @dataclass(frozen=True)
@@ -92,11 +95,15 @@ def replay(run_dir: str | Path, *, corner_tol_px: float = CORNER_TOL_PX, twist_t
     n = 0
     for ev in run.events:
         path = run.frame_path(ev)
-        if path is None or not path.is_file():
+        if path is None:  # an event without a frame (none are written so today)
             continue
-        image = cv2.imread(str(path), cv2.IMREAD_COLOR)
+        # A line reaches the disk only after its frame (cell/runlog.py), so a frame it
+        # names that is gone or unreadable was altered afterwards: a difference.
+        image = cv2.imread(str(path), cv2.IMREAD_COLOR) if path.is_file() else None
         if image is None:
-            raise RunFolderError(f"{path}: not a readable image")
+            diffs.append(Difference(ev["k"], "frame", ev["frame"], "missing" if not path.is_file() else
+                                    "not a readable image", float("inf")))
+            continue
         n += 1
         det = detector.detect(image)
         rec = (ev.get("detection") or {}).get("corners_px")

@@ -47,7 +47,7 @@ def test_altered_frames_are_reported_with_exit_1(fresh_run, tmp_path):
     assert all(d.k in (k_shift, k_gone) or d.what == "twist" for d in res.differences)
     p = subprocess.run([*CELL, "replay", str(copy)], capture_output=True, text=True, timeout=120)
     assert p.returncode == 1
-    assert f"iteration {k_shift}: corners differ" in p.stdout and f"iteration {k_gone}: detection differ" in p.stdout
+    assert f"iteration {k_shift}: corners differ" in p.stdout and f"iteration {k_gone}: detection differs" in p.stdout
 
 
 def test_a_killed_run_replays(tmp_path):
@@ -72,3 +72,17 @@ def test_changed_pipeline_parameters_show_up(fresh_run, tmp_path):
     res = replay(fresh_run, vision_params=changed)
     assert res.differences and res.max_corner_diff_px > 0.01
     assert res.max_corner_diff_px < 1.0  # the same plate, found slightly differently
+
+
+def test_a_missing_or_unreadable_frame_is_a_difference(fresh_run, tmp_path):
+    # every line is written after its frame, so a frame it names cannot be gone unless it was altered
+    copy = tmp_path / "gone"
+    shutil.copytree(fresh_run, copy)
+    (copy / "frames/000007.png").unlink()
+    (copy / "frames/000009.png").write_bytes((fresh_run / "frames/000009.png").read_bytes()[:300])
+    res = replay(copy)
+    frames = [d for d in res.differences if d.what == "frame"]
+    assert [(d.k, d.replayed) for d in frames] == [(7, "missing"), (9, "not a readable image")]
+    assert res.iterations == len(read_run(copy).events) - 2
+    p = subprocess.run([*CELL, "replay", str(copy)], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 1 and "iteration 7: frame frames/000007.png missing" in p.stdout
