@@ -60,7 +60,7 @@ class Faults:
 
 
 class _Restart(Exception):
-    """Internal: the program pointer goes back to main (a restart)."""
+    """Internal: the program pointer goes back to main (a restart, or the stop trap's ExitCycle)."""
 
 
 class Arm:
@@ -163,7 +163,8 @@ class Controller:
     # --- PROC HandleFile: ScanFile then the parse ----------------------------------------
     def handle_file(self, name: str, marker: str, n_values: int, handler) -> None:
         try:
-            text = self.path(name).read_text(errors="replace")
+            # Bytes, not read_text: universal newlines would turn CRLF into the LF RAPID needs.
+            text = self.path(name).read_bytes().decode("ascii", errors="replace")
         except FileNotFoundError:
             return  # gone between our looks (the PC replaced it): look again next pass
         parsed = P.scan(text, marker, n_values)
@@ -253,9 +254,11 @@ class Controller:
             if restart_here and s >= 0.5 or self.restart_requested:
                 self.restart_requested = False
                 raise _Restart()
-            if self.path(P.STOP_FILE).exists():  # TRAP StopTrap: StopMove, ClearPath
+            if self.path(P.STOP_FILE).exists():
+                # TRAP StopTrap: StopMove, ClearPath, remember STOPPED, ExitCycle. The
+                # robot stays where it stopped; main starts over and answers the stop.
                 self.remember(d.seq, P.Status.STOPPED, "stopped by stop command during move")
-                return replace(d, status=P.Status.STOPPED, reason="stopped by stop command during move")
+                raise _Restart()
             time.sleep(min(self.cfg.polling.controller_poll_s, max(0.0, duration * (1 - s))))
         self.remember(d.seq, P.Status.DONE, "done")
         return d

@@ -252,7 +252,9 @@ def to_num32(x: float) -> float:
 
 
 def _lines(text: str) -> list[str]:
-    return text.splitlines()
+    """Lines as RAPID's ReadStr sees them: split at LF only (a CR stays in its line)."""
+    lines = text.split("\n")
+    return lines[:-1] if lines[-1] == "" else lines
 
 
 def scan(text: str, marker: str, n_values: int) -> Parsed:

@@ -81,7 +81,6 @@ MODULE IbvsServer
   VAR bool bComplete;
   VAR bool bWaiting;
   VAR bool bMove;
-  VAR bool bStopped;
   VAR bool bRenameOk;
   VAR num nSeq;
   VAR num nStatus;
@@ -197,10 +196,19 @@ MODULE IbvsServer
       nLine := i + 1;
       cmdVal{i} := ReadNum(ioFile);
     ENDFOR
+    ! Pass 1 saw END, but this is a second Open: a file replaced or
+    ! rewritten in place since then must be complete too, or ReadNum
+    ! would have read a cut line or EOF_NUM.
+    line := ReadStr(ioFile);
     Close ioFile;
+    IF line <> END_MARK THEN
+      sReason := "no end line";
+      RETURN;
+    ENDIF
     nStatus := PARSED;
   ERROR
-    ! ERR_RCVDATA: a line that is not a number (nan, inf, text).
+    ! ERR_RCVDATA: a line that is not a number (nan, inf, text);
+    ! ERR_FILEOPEN: the file went away since pass 1.
     Close ioFile;
     nStatus := ST_MALFORMED;
     sReason := "line " + NumToStr(nLine, 0) + ": not a number";
@@ -213,13 +221,13 @@ MODULE IbvsServer
     IF StillWriting() RETURN;
     nStatus := ST_MALFORMED;
     IF bComplete ReadValues STOP_FILE, STOP_MARK, STOP_VALUES;
-    RemoveFile sDir + "/" + STOP_FILE;
+    RemoveQuietly STOP_FILE;
     nSeq := 0;
     IF nStatus = PARSED THEN
       IF ValidSeq(cmdVal{C_SEQ}) nSeq := cmdVal{C_SEQ};
     ENDIF
     ! A pending move must not run after a stop.
-    IF IsFile(sDir + "/" + CMD_FILE) RemoveFile sDir + "/" + CMD_FILE;
+    RemoveQuietly CMD_FILE;
     IF nSeq > nLastSeq nLastSeq := nSeq;
     SetAnswer nSeq, ST_STOPPED, "stopped";
     WriteState;
@@ -236,7 +244,7 @@ MODULE IbvsServer
     nStatus := ST_MALFORMED;
     IF bComplete ReadValues CMD_FILE, CMD_MARK, CMD_VALUES;
     ! Consumed: the PC may now write the next command.
-    RemoveFile sDir + "/" + CMD_FILE;
+    RemoveQuietly CMD_FILE;
     bMove := FALSE;
     IF nStatus = PARSED THEN
       CheckCmd;
@@ -246,8 +254,10 @@ MODULE IbvsServer
     IF bMove DoMove;
     WriteState;
   ERROR
-    ! Never stop the program for a bad command: answer it.
-    SetAnswer nSeq, ST_MOTION_ERROR, "controller error " + NumToStr(ERRNO, 0);
+    ! Never stop the program for a bad command: answer it. nSeq may
+    ! still hold the previous command's seq: answer 0 (the PC resends,
+    ! and an unchecked command has not run).
+    SetAnswer 0, ST_MOTION_ERROR, "controller error " + NumToStr(ERRNO, 0);
     WriteState;
     RETURN;
   ENDPROC
@@ -295,20 +305,22 @@ MODULE IbvsServer
     VAR num turn;
     norm := Sqrt(pCmd.rot.q1 * pCmd.rot.q1 + pCmd.rot.q2 * pCmd.rot.q2 + pCmd.rot.q3 * pCmd.rot.q3 + pCmd.rot.q4 * pCmd.rot.q4);
     speed := cmdVal{C_SPEED_MM_S};
-    IF Abs(norm - 1) > QUAT_TOL THEN
+    ! Each check is written so that it passes only on a good value: a
+    ! NaN fails every comparison, so it is refused, never let through.
+    IF NOT (Abs(norm - 1) <= QUAT_TOL) THEN
       SetAnswer nSeq, ST_BAD_VALUE, "quaternion norm " + NumToStr(norm, 4) + " not 1";
       RETURN;
     ENDIF
-    IF speed <= 0 THEN
+    IF NOT (speed > 0) THEN
       SetAnswer nSeq, ST_BAD_VALUE, "speed not > 0";
       RETURN;
     ENDIF
-    IF pCmd.trans.x < WS_X_MIN OR pCmd.trans.x > WS_X_MAX OR pCmd.trans.y < WS_Y_MIN OR pCmd.trans.y > WS_Y_MAX OR pCmd.trans.z < WS_Z_MIN OR pCmd.trans.z > WS_Z_MAX THEN
+    IF NOT (pCmd.trans.x >= WS_X_MIN AND pCmd.trans.x <= WS_X_MAX AND pCmd.trans.y >= WS_Y_MIN AND pCmd.trans.y <= WS_Y_MAX AND pCmd.trans.z >= WS_Z_MIN AND pCmd.trans.z <= WS_Z_MAX) THEN
       SetAnswer nSeq, ST_OUTSIDE_WORKSPACE, "target outside workspace";
       RETURN;
     ENDIF
     step := Distance(pCur.trans, pCmd.trans);
-    IF step > MAX_STEP_MM THEN
+    IF NOT (step <= MAX_STEP_MM) THEN
       SetAnswer nSeq, ST_STEP_TOO_LARGE, "step " + NumToStr(step, 1) + " mm too large";
       RETURN;
     ENDIF
@@ -317,11 +329,11 @@ MODULE IbvsServer
     IF dot > 1 dot := 1;
     ! ACos answers in degrees.
     turn := 2 * ACos(dot);
-    IF turn > MAX_STEP_DEG THEN
+    IF NOT (turn <= MAX_STEP_DEG) THEN
       SetAnswer nSeq, ST_STEP_TOO_LARGE, "turn " + NumToStr(turn, 1) + " deg too large";
       RETURN;
     ENDIF
-    IF speed > MAX_SPEED_MM_S THEN
+    IF NOT (speed <= MAX_SPEED_MM_S) THEN
       SetAnswer nSeq, ST_SPEED_TOO_HIGH, "speed " + NumToStr(speed, 1) + " mm/s too high";
       RETURN;
     ENDIF
@@ -343,15 +355,10 @@ MODULE IbvsServer
     vCmd := V_BASE;
     vCmd.v_tcp := cmdVal{C_SPEED_MM_S};
     vCmd.v_ori := ORIENT_SPEED_DEG_S;
-    bStopped := FALSE;
     IWatch intStop;
     MoveL pCmd, vCmd, ZONE_CMD, tool0\WObj:=wobj0;
     ISleep intStop;
-    IF bStopped THEN
-      SetAnswer nSeq, ST_STOPPED, "stopped by stop command during move";
-    ELSE
-      SetAnswer nSeq, ST_DONE, "done";
-    ENDIF
+    SetAnswer nSeq, ST_DONE, "done";
     Remember;
   ERROR
     ISleep intStop;
@@ -362,14 +369,27 @@ MODULE IbvsServer
 
   TRAP StopTrap
     ! Armed only around MoveL (IWatch/ISleep): a stop file halts the move.
-    IF bStopped RETURN;
-    IF IsFile(sDir + "/" + STOP_FILE) THEN
-      bStopped := TRUE;
-      StopMove\Quick;
-      ClearPath;
-      StartMove;
-    ENDIF
+    ! After ClearPath a trap that returns would re-run the interrupted
+    ! MoveL to its target, so the move is abandoned with ExitCycle (main
+    ! starts over: READY, then the stop is answered with its own seq).
+    ! The move is remembered as STOPPED first, so a resend is answered
+    ! STOPPED and never run.
+    IF NOT IsFile(sDir + "/" + STOP_FILE) RETURN;
+    StopMove\Quick;
+    ClearPath;
+    StartMove;
+    SetAnswer nSeq, ST_STOPPED, "stopped by stop command during move";
+    Remember;
+    ExitCycle;
   ENDTRAP
+
+  PROC RemoveQuietly(string name)
+    ! A file already gone (the PC replaced it) is no error: as the
+    ! emulation's unlink(missing_ok=True).
+    RemoveFile sDir + "/" + name;
+  ERROR
+    RETURN;
+  ENDPROC
 
   PROC WriteState()
     pCur := CRobT(\Tool:=tool0\WObj:=wobj0);

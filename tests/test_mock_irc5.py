@@ -153,6 +153,7 @@ def test_an_unreachable_target_is_refused():
     (lambda ls: ["IBVS-CMD 9"] + ls[1:], "bad format marker"),
     (lambda ls: ls[:-1] + ["0"] + ls[-1:], "expected 11 lines, got 12"),
     (lambda ls: ls[:-1], "no end line"),  # never completed: refused after incomplete_timeout_s
+    (lambda ls: [line + "\r" for line in ls], "no end line"),  # CRLF: RAPID reads "END\r"
 ])
 def test_malformed_commands_are_refused_with_seq_0(mangle, reason):
     with cell() as (mock, link):
@@ -318,6 +319,25 @@ def test_stop_halts_a_move_in_progress():
         assert link.read_state().status == P.Status.STOPPED and mock.executed() == [1]
         link.close()
         link.stop()  # and after close
+
+
+def test_a_move_cut_short_by_a_stop_is_abandoned_and_a_resend_is_not_run():
+    # The stop trap leaves the MoveL by ExitCycle (a trap that returned would re-run it):
+    # the program starts over and answers the stop; the move's resend is older than it.
+    with cell(speedup=1.0) as (mock, link):
+        start = link.read_state().b_T_f
+        target = shifted(start, dx_m=-0.045)
+        assert stop_during_move(link, target, after_s=0.15)["refused"].status == P.Status.STOPPED
+        assert mock.controller.restarts == 1
+        stopped_at = mock.true_q_deg()
+        n = mock.controller.answered
+        p_mm, q = pose_to_mm_quat(target)
+        raw(link, 1, p_mm, q)
+        st = answer_after(mock, n)
+        assert (st.seq, st.status, st.last_seq) == (1, P.Status.BAD_SEQ, 2)
+        time.sleep(0.05)
+        assert mock.executed() == [1]
+        np.testing.assert_array_equal(mock.true_q_deg(), stopped_at)
 
 
 def test_a_stop_that_overtakes_the_moves_answer_still_ends_the_move_stopped():

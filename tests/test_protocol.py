@@ -67,6 +67,15 @@ def test_malformed_files_name_what_is_wrong(mutate, reason):
     assert (parsed.kind, parsed.reason) == ("malformed", reason)
 
 
+def test_lines_end_at_lf_only_as_rapids_readstr():
+    # ReadStr splits at LF and keeps a CR: a CRLF file never shows its END line to RAPID,
+    # so the emulation must not accept it either (str.splitlines would).
+    crlf = P.encode_command(cmd()).replace("\n", "\r\n")
+    assert P.scan(crlf, P.CMD_MARK, len(P.CMD_FIELDS)).kind == "incomplete"
+    form_feed = P.encode_command(cmd()).replace("\nEND", "\x0cEND")
+    assert P.scan(form_feed, P.CMD_MARK, len(P.CMD_FIELDS)).kind == "incomplete"
+
+
 def test_values_are_held_as_rapid_float32():
     parsed = P.scan(P.encode_command(cmd(p=(500.123, 0.1, 600.0))), P.CMD_MARK, len(P.CMD_FIELDS))
     assert parsed.values[1] == float(np.float32(500.123)) != 500.123

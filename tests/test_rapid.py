@@ -139,3 +139,31 @@ def test_the_emulation_refusal_reasons_are_the_modules():
                    "move interrupted by a restart", "no joint solution inside the axis ranges",
                    "stopped by stop command during move", " mm too large", " deg too large", " mm/s too high"):
         assert reason in RAPID, reason
+
+
+def _routine(kind: str, name: str) -> str:
+    """The statements of one routine, comments removed."""
+    body = RAPID.split(f"{kind} {name}", 1)[1].split(f"END{kind}", 1)[0]
+    return "\n".join(line.split("!", 1)[0].rstrip() for line in body.splitlines() if line.split("!", 1)[0].strip())
+
+
+def test_the_stop_trap_abandons_the_move_instead_of_returning_to_it():
+    # After ClearPath, a TRAP that returns sends execution back into the interrupted MoveL,
+    # which runs again to its target: the trap must remember STOPPED and leave by ExitCycle.
+    trap = _routine("TRAP", "StopTrap")
+    order = [trap.index(w) for w in ("StopMove", "ClearPath", "StartMove", "Remember", "ExitCycle")]
+    assert order == sorted(order)
+    assert "ST_STOPPED" in trap and trap.rstrip().endswith("ExitCycle;")
+
+
+def test_the_second_pass_checks_the_end_line_again():
+    body = _routine("PROC", "ReadValues")
+    after_values = body.split("ENDFOR", 1)[1].split("ERROR", 1)[0]
+    assert "ReadStr(ioFile)" in after_values and "END_MARK" in after_values
+
+
+def test_limit_checks_pass_only_good_values():
+    # NaN fails every comparison: each refusal is IF NOT (<good>), never IF <bad>.
+    body = _routine("PROC", "CheckTarget")
+    checks = re.findall(r"^\s*IF (.+) THEN$", body, re.M)
+    assert len(checks) == 6 and all(c.startswith("NOT (") for c in checks), checks
