@@ -638,20 +638,26 @@ def _tell_stop(link) -> str | None:
 
 # --- the terminal ----------------------------------------------------------------------------
 
-PROGRESS_HEADER = "  it    |e| px   v mm/it (x y z)        w deg/it (x y z)      iter ms  sw ms  state"
+# Both fit an 80-column terminal (and a pipe, which rich treats as 80 wide) with the longest
+# state, for any motion within the link's step limits (50 mm, 15 deg).
+PROGRESS_HEADER = (f"{'':11} {'v mm / iteration':^20} {'w deg / iteration':^17} {'ms':>5}\n"
+                   f"{'it':>3} {'|e| px':>7} {'x':>6} {'y':>6} {'z':>6} {'x':>5} {'y':>5} {'z':>5} "
+                   f"{'iter':>4} {'sw':>4} state")
 
 
-def progress_line(ev: dict) -> str:
-    """One iteration on the terminal: iteration, error norm, twist, cycle time, state."""
+def progress_line(ev: dict, dt: float = 1.0) -> str:
+    """One iteration on the terminal: iteration, error norm |f - fd| px, the camera's motion
+    over the iteration (V dt, camera frame), the iteration's wall time and its software time
+    (ms), state."""
     V = ev.get("V")
     err = ev.get("e_final_px")
     ms = ev.get("ms", {})
     cyc = ms.get("iteration", float("nan"))
-    twist = " " * 44 if V is None else (" ".join(f"{x * 1000:+6.2f}" for x in V[:3]) + "  "
-                                        + " ".join(f"{math.degrees(x):+5.2f}" for x in V[3:]))
-    err_s = "       -" if err is None else f"{err:8.2f}"
+    twist = " " * 38 if V is None else (" ".join(f"{x * dt * 1000:+6.2f}" for x in V[:3]) + " "
+                                        + " ".join(f"{math.degrees(x * dt):+5.2f}" for x in V[3:]))
+    err_s = "      -" if err is None else f"{err:7.2f}"
     sw = ms.get("software")
-    return f"{ev['k']:4d} {err_s}   {twist}  {cyc:7.1f} {'    -' if sw is None else f'{sw:6.1f}'}  {ev['state']}"
+    return f"{ev['k']:3d} {err_s} {twist} {cyc:4.0f} {'   -' if sw is None else f'{sw:4.1f}'} {ev['state']}"
 
 
 def summary_table(outcome: Outcome, run_dir: Path):
@@ -862,11 +868,12 @@ def servo(cfg: CellConfig, *, out_root: Path | None = None, console=None, world_
     with ExitStack() as stack:
         world = world_factory(cfg, stack)  # nothing is written before the world is up
         writer = open_run(cfg, world, out_root)
-        console.print(f"run folder: {writer.path}")
+        # soft_wrap: a long path stays one line (copyable) even where rich would break it at 80 columns
+        console.print(f"run folder: {writer.path}", soft_wrap=True, highlight=False)
         console.print(PROGRESS_HEADER, highlight=False)
         with _DeferredSigint():  # a Ctrl-C as the run ends must not cost its stop document
-            outcome = run_servo(cfg, world, writer,
-                                on_iteration=lambda ev: console.print(progress_line(ev), highlight=False))
+            outcome = run_servo(cfg, world, writer, on_iteration=lambda ev: console.print(
+                progress_line(ev, cfg.servo.dt), highlight=False, soft_wrap=True))
             writer.close(stop_document(outcome))
     console.print(summary_table(outcome, writer.path))
     return outcome, writer.path

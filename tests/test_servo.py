@@ -121,12 +121,32 @@ def test_converges_from_the_papers_views(tmp_path, scenario):
 
 
 def test_cli_prints_the_run_folder_and_exits_0(tmp_path):
-    p = subprocess.run([*CELL, "servo", "--out", str(tmp_path)], capture_output=True, text=True, timeout=120,
-                       env={**os.environ, "COLUMNS": "150"})
+    out = tmp_path / ("a-long-folder-name-" * 4)  # longer than the 80 columns rich gives a pipe
+    env = {k: v for k, v in os.environ.items() if k not in ("COLUMNS", "LINES")}
+    p = subprocess.run([*CELL, "servo", "--out", str(out)], capture_output=True, text=True, timeout=120, env=env)
     assert p.returncode == 0, p.stdout + p.stderr
-    folders = list(tmp_path.iterdir())
-    assert len(folders) == 1 and str(folders[0]) in p.stdout.replace("\n", "")
+    folders = list(out.iterdir())
+    lines = p.stdout.splitlines()
+    assert len(folders) == 1 and f"run folder: {folders[0]}" in lines  # whole, on one line
+    progress = [ln for ln in lines if ln[:4].strip().isdigit()]
+    assert len(progress) == len(read_run(folders[0]).events)
+    assert all(len(ln) <= 80 and ln.split()[-1] in ("tracking", "holding", "converged") for ln in progress)
     assert "converged" in p.stdout and "software ms" in p.stdout
+
+
+def test_progress_lines_fit_80_columns_whatever_the_state():
+    from cell.servo import PROGRESS_HEADER, progress_line
+
+    V = np.array([-0.0288, 0.0288, -0.0288, 0.1833, -0.1833, 0.01])  # 49.9 mm, 14.9 deg: the step limits
+    for state in EXIT_CODES:
+        for ev in ({"k": 99, "e_final_px": 2345.67, "V": V, "ms": {"iteration": 9999.0, "software": 99.9}},
+                   {"k": 0, "ms": {"iteration": 1.0}}):
+            line = progress_line({**ev, "state": state})
+            assert len(line) <= 80 and line.endswith(" " + state), line
+    assert all(len(ln) <= 80 for ln in PROGRESS_HEADER.splitlines())
+    # the motion shown is per iteration, V dt, whatever the time unit of V
+    assert progress_line({"k": 1, "V": V / 0.1, "state": "tracking"}, dt=0.1) == progress_line(
+        {"k": 1, "V": V, "state": "tracking"})
 
 
 # --- stop reasons ----------------------------------------------------------------------------
