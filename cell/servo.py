@@ -189,6 +189,25 @@ def _servo_settings(sec: Section) -> ServoSettings:
     )
 
 
+def _workspace_override(ws: Section, irc5_path: Path | None) -> dict | None:
+    """``simulation.workspace_mm``: flange box bounds (mm) replacing the link config's, checked
+    against the bounds they leave in place (a min at or above its max would refuse every target)."""
+    from .protocol import load_link_config
+
+    ws.unknown_keys({"x_min", "x_max", "y_min", "y_max", "z_min", "z_max"})
+    over = {k: ws.num(k) for k in ws.data}
+    if not over:
+        return None
+    box = load_link_config(irc5_path).limits
+    for axis in "xyz":
+        lo, hi = (over.get(f"{axis}_{end}", getattr(box, f"{axis}_{end}")) for end in ("min", "max"))
+        if lo >= hi:
+            if f"{axis}_min" in over:
+                raise ws.error(f"{axis}_min", lo, f"must be below {axis}_max ({hi} mm)")
+            raise ws.error(f"{axis}_max", hi, f"must be above {axis}_min ({lo} mm)")
+    return over
+
+
 TOP_KEYS = {"world", "camera", "robot", "flange_T_camera", "plate", "simulation", "source", "irc5", "target_plane",
             "reference", "vision", "plan", "controller", "iteration_dt", "depth", "convergence", "limits", "output"}
 
@@ -228,9 +247,8 @@ def load_cell_config(path: str | Path | None = None, *, scenario: str | None = N
     if world == "simulated":
         sim = sec.sub("simulation", {})
         sim.unknown_keys({"scenario", "speedup", "nuisances", "remove_plate_at_frame", "workspace_mm"})
-        ws = sim.sub("workspace_mm", {})
-        ws.unknown_keys({"x_min", "x_max", "y_min", "y_max", "z_min", "z_max"})
-        workspace = {k: ws.num(k) for k in ws.data}
+        irc5_path = _path(sec, "irc5", base, None)
+        workspace = _workspace_override(sim.sub("workspace_mm", {}), irc5_path)
         name = scenario or sim.str("scenario", "test5")
         try:
             exp = load_experiment(name)
@@ -244,8 +262,7 @@ def load_cell_config(path: str | Path | None = None, *, scenario: str | None = N
             raise sim.error("nuisances", nuis, "expected a mapping of nuisance settings")
         return CellConfig(**common, b_T_o=None, experiment=exp, speedup=sim.num("speedup", 50.0, positive=True),
                           remove_plate_at_frame=None if rp is None else sim.int("remove_plate_at_frame", lo=0),
-                          nuisances=nuis, workspace_override=workspace or None,
-                          irc5_path=_path(sec, "irc5", base, None))
+                          nuisances=nuis, workspace_override=workspace, irc5_path=irc5_path)
     if scenario is not None:
         raise ConfigError(path, "world", world, "--scenario applies to the simulated cell only")
     src = sec.sub("source")
@@ -745,8 +762,10 @@ def link_settings(cfg: CellConfig, workspace_override: dict | None = None, timeo
 
 
 def simulated_world(cfg: CellConfig, stack: ExitStack, faults=None, timeouts: dict | None = None) -> World:
-    """``faults`` (mock_irc5.Faults) and ``timeouts`` (protocol.Timeouts fields) are for fault drills."""
-    """The built-in cell: mock IRC5 in-process (real FTP on 127.0.0.1), rendered frames, real vision."""
+    """The built-in cell: mock IRC5 in-process (real FTP on 127.0.0.1), rendered frames, real vision.
+
+    ``faults`` (mock_irc5.Faults) and ``timeouts`` (protocol.Timeouts fields) are for fault drills.
+    """
     from vision.render import render_plate
     from vision.sources import SimulatedCamera
 

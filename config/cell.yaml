@@ -17,7 +17,7 @@ simulation:
   # below the base, so its desired view puts the flange near z = 0. Only the floor is changed.
   workspace_mm: {z_min: -150.0}
 reference: {}                        # simulated: the reference image is rendered at the desired view
-vision: null                         # vision parameter file; null = the pipeline's defaults
+vision: null                         # vision parameter file; null = config/vision.yaml
 plan: {kind: line, steps: 40, scaling: linear}   # section 5.2: straight line over 40 steps
 controller: {kind: smc, kp: 0.5, ks: 0.01}       # eq. 11, section 5.2 gains
 iteration_dt: 1.0                    # gains per iteration (NOTES.md): the step is one iteration

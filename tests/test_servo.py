@@ -81,6 +81,11 @@ def test_config_errors_name_file_field_and_value(tmp_path):
     bad.write_text(yaml.safe_dump(data))
     with pytest.raises(ConfigError, match="controller.kind"):
         load_cell_config(bad)
+    data["controller"] = {"kind": "smc"}
+    data["simulation"]["workspace_mm"] = {"z_min": 1500.0}  # above irc5.yaml's z_max: every target refused
+    bad.write_text(yaml.safe_dump(data))
+    with pytest.raises(ConfigError, match=r"field 'simulation.workspace_mm.z_min' = 1500.0: must be below z_max"):
+        load_cell_config(bad)
     with pytest.raises(ConfigError, match=r"no such built-in experiment \(known: test5, test6\)"):
         load_cell_config(scenario="test1")  # a simulation scenario (cell simulate), not an experiment
 
