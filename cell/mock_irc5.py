@@ -239,6 +239,9 @@ class Controller:
         return t / self.speedup
 
     def do_move(self, d: Decision) -> Decision:
+        if self.path(P.STOP_FILE).exists():  # came while the command was checked: never start
+            self.remember(d.seq, P.Status.STOPPED, "stopped by stop command before move")
+            return replace(d, status=P.Status.STOPPED, reason="stopped by stop command before move")
         self.executed.append(d.seq)
         q0, q1 = self.arm.q_rad(), d.q_target_rad
         duration = self.move_duration_s(d)

@@ -352,6 +352,13 @@ MODULE IbvsServer
   ENDPROC
 
   PROC DoMove()
+    ! A stop that came while this command was checked: do not start (the
+    ! trap would only see it at its next tick, up to STOP_TRAP_S later).
+    IF IsFile(sDir + "/" + STOP_FILE) THEN
+      SetAnswer nSeq, ST_STOPPED, "stopped by stop command before move";
+      Remember;
+      RETURN;
+    ENDIF
     vCmd := V_BASE;
     vCmd.v_tcp := cmdVal{C_SPEED_MM_S};
     vCmd.v_ori := ORIENT_SPEED_DEG_S;

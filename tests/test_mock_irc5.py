@@ -18,7 +18,8 @@ import pytest
 from cell import protocol as P
 from cell.geometry import pose_to_mm_quat
 from cell.link import CommandRefused, LinkError, LinkTimeout, StalePose
-from cell.mock_irc5 import Faults, Q_TEST5_DEG, fast_config, mock_cell
+from cell.mock_irc5 import Arm, Controller, Faults, Q_TEST5_DEG, fast_config, mock_cell
+from cell.robot import robot_from_file
 
 CFG = fast_config()
 Q_STRETCHED = (0.0, 50.0, -84.0, 0.0, 0.0, 0.0)  # wrist centre 703 mm from the shoulder: full reach
@@ -387,6 +388,24 @@ def test_a_stop_discards_a_pending_command():
         assert mock.executed() == [1]  # seq 50 never ran
         assert not (mock.home_dir / CFG.folder / P.CMD_FILE).exists()
         assert link.read_state().seq == 2
+
+
+def test_a_stop_that_lands_while_a_command_is_checked_keeps_the_robot_still(tmp_path):
+    # main looked for stop.txt first and found none; it lands before the MoveL starts.
+    # Deterministic, so the controller runs in this thread, on files, without its server.
+    arm = Arm(robot_from_file(), Q_TEST5_DEG)
+    ctrl = Controller(tmp_path, CFG, arm)
+    p, q = pose_to_mm_quat(arm.b_T_f())
+    before = arm.q_rad()
+    (ctrl.dir / P.CMD_FILE).write_text(P.encode_command(P.Command(1, (p[0] - 5, p[1], p[2]), tuple(q), 100.0)))
+    (ctrl.dir / P.STOP_FILE).write_text(P.encode_stop(P.StopRequest(2)))
+    ctrl.handle_file(P.CMD_FILE, P.CMD_MARK, len(P.CMD_FIELDS), ctrl.handle_cmd)
+    st = P.decode_state((ctrl.dir / P.STATE_FILE).read_text())
+    assert (st.seq, st.status, st.reason) == (1, P.Status.STOPPED, "stopped by stop command before move")
+    assert ctrl.executed == [] and np.array_equal(arm.q_rad(), before)
+    ctrl.poll_once()  # then the stop is answered with its own seq
+    st = P.decode_state((ctrl.dir / P.STATE_FILE).read_text())
+    assert (st.seq, st.status, st.last_seq) == (2, P.Status.STOPPED, 2) and ctrl.executed == []
 
 
 def _quiet_move(link, T):

@@ -137,7 +137,7 @@ def test_the_emulation_refusal_reasons_are_the_modules():
     # Reasons the emulation (cell/protocol.py) writes must be texts the module writes too.
     for reason in ("target outside workspace", "speed not > 0", "no end line", "bad format marker",
                    "move interrupted by a restart", "no joint solution inside the axis ranges",
-                   "stopped by stop command during move", " mm too large", " deg too large", " mm/s too high"):
+                   "stopped by stop command during move", "stopped by stop command before move", " mm too large", " deg too large", " mm/s too high"):
         assert reason in RAPID, reason
 
 
