@@ -185,6 +185,7 @@ MODULE IbvsServer
       sReason := "expected " + NumToStr(count + 2, 0) + " lines, got " + NumToStr(nLines, 0);
       RETURN;
     ENDIF
+    nLine := 1;
     Open sDir \File:=name, ioFile\Read;
     line := ReadStr(ioFile);
     IF line <> marker THEN
@@ -207,11 +208,12 @@ MODULE IbvsServer
     ENDIF
     nStatus := PARSED;
   ERROR
-    ! ERR_RCVDATA: a line that is not a number (nan, inf, text);
-    ! ERR_FILEOPEN: the file went away since pass 1.
+    ! ERR_RCVDATA: a line that is not a number (nan, inf, text); any
+    ! other error (the file went away since pass 1) says its number.
     Close ioFile;
     nStatus := ST_MALFORMED;
     sReason := "line " + NumToStr(nLine, 0) + ": not a number";
+    IF ERRNO <> ERR_RCVDATA sReason := "line " + NumToStr(nLine, 0) + ": read error " + NumToStr(ERRNO, 0);
     RETURN;
   ENDPROC
 
@@ -232,6 +234,8 @@ MODULE IbvsServer
     SetAnswer nSeq, ST_STOPPED, "stopped";
     WriteState;
   ERROR
+    ! Whatever failed, the stop is obeyed: no pending move runs after it.
+    RemoveQuietly CMD_FILE;
     SetAnswer 0, ST_STOPPED, "stopped";
     WriteState;
     RETURN;
