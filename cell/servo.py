@@ -893,7 +893,11 @@ def servo(cfg: CellConfig, *, out_root: Path | None = None, console=None, world_
         with _DeferredSigint():  # a Ctrl-C as the run ends must not cost its stop document
             outcome = run_servo(cfg, world, writer, on_iteration=lambda ev: console.print(
                 progress_line(ev, cfg.servo.dt), highlight=False, soft_wrap=True))
-            writer.close(stop_document(outcome))
+            try:
+                writer.close(stop_document(outcome))
+            except OSError as exc:  # the folder is gone or the disk full: the run's outcome still stands
+                outcome = Outcome("record_error", f"{outcome.message}; the stop document could not be written "
+                                  f"({type(exc).__name__}: {exc})", outcome.summary)
     console.print(summary_table(outcome, writer.path))
     return outcome, writer.path
 

@@ -243,6 +243,17 @@ def test_ctrl_c_stops_the_run_and_exits_130(tmp_path):
     assert "interrupted" in out
 
 
+def test_run_folder_removed_mid_run_stops_with_exit_11(tmp_path):
+    import shutil
+
+    proc, folder = _start_and_wait(tmp_path, 3)
+    while folder.exists():  # the writer may add a frame while the tree is removed
+        shutil.rmtree(folder, ignore_errors=True)
+    out, err = proc.communicate(timeout=60)
+    assert proc.returncode == EXIT_CODES["record_error"] == 11, out + err
+    assert "record_error" in out and "could not be written" in out  # the summary is still shown
+
+
 def killed_run(tmp_path):
     """A run folder whose process was killed (SIGKILL) mid-run: no stop document."""
     proc, folder = _start_and_wait(tmp_path, 4)
