@@ -133,10 +133,12 @@ def _path(sec: Section, key: str, base: Path, default: Any = ...) -> Path | None
     if not isinstance(value, str):
         raise sec.error(key, value, "expected a file path")
     p = Path(value)
-    for candidate in ((p,) if p.is_absolute() else (base / p, CONFIG_DIR / p)):
+    folders = [] if p.is_absolute() else list(dict.fromkeys((base, CONFIG_DIR.resolve())))
+    for candidate in (p,) if p.is_absolute() else [d / p for d in folders]:
         if candidate.exists():
             return candidate
-    raise sec.error(key, value, f"file not found (looked in {base} and {CONFIG_DIR})")
+    raise sec.error(key, value, "file not found" + (f" (looked in {' and '.join(map(str, folders))})"
+                                                    if folders else ""))
 
 
 def _corners(sec: Section, key: str) -> np.ndarray:
@@ -927,11 +929,11 @@ def servo_cmd(
         cfg = load_cell_config(config, scenario=scenario)
         if plan is not None:
             if plan not in TRAJECTORIES:
-                raise ConfigError(None, "--plan", plan, f"must be one of {list(TRAJECTORIES)}")
+                raise ConfigError("command line", "--plan", plan, f"must be one of {list(TRAJECTORIES)}")
             cfg = replace(cfg, servo=replace(cfg.servo, plan_kind=plan))
         if max_iterations is not None:
             if max_iterations < 1:
-                raise ConfigError(None, "--max-iterations", max_iterations, "must be >= 1")
+                raise ConfigError("command line", "--max-iterations", max_iterations, "must be >= 1")
             cfg = replace(cfg, servo=replace(cfg.servo, max_iterations=max_iterations))
         outcome, _ = servo(cfg, out_root=out)
     except ConfigError as exc:

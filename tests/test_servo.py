@@ -99,6 +99,10 @@ def test_bad_config_exits_2_and_writes_nothing(tmp_path):
     assert p.returncode == 2
     assert "plate.width_m" in p.stderr and "-1" in p.stderr
     assert not out.exists()
+    p = subprocess.run([*CELL, "servo", "--plan", "fuzzy", "--out", str(out)], capture_output=True, text=True,
+                       timeout=60)
+    assert p.returncode == 2 and "command line: field '--plan' = 'fuzzy'" in p.stderr
+    assert not out.exists()
 
 
 # --- convergence ---------------------------------------------------------------------------
