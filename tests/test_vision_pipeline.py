@@ -371,3 +371,22 @@ def test_a_look_alike_far_below_the_reference_size_is_not_the_plate(params):
     assert 40.0**2 / 400.0**2 < params.area_vs_reference[0]
     d = sim_detector(params).detect(render_plate(SIM, SQUARE, gone, Nuisances(distractors=(tiny,))))
     assert d.reason == vp.NO_MATCH
+
+
+@pytest.mark.parametrize("kind,size_px,colour", [("disc", 70.0, Appearance().plate_bgr),      # a bump
+                                                  ("square", 90.0, Appearance().background_bgr)])  # a bite
+def test_a_hidden_corner_does_not_let_a_smaller_look_alike_win(params, kind, size_px, colour):
+    """First frame: the plate with a corner hidden is no candidate, but it is larger than
+    the look-alike square elsewhere, so the verdict is 'ambiguous', never the look-alike."""
+    import dataclasses
+    T = pose_from_xyz_rpy([-0.08, -0.03, 0.5], np.deg2rad([12, -8, 25]))
+    uv = SQUARE.features_px(SIM, T).reshape(4, 2)
+    hide = Shape2D(kind, (float(uv[1, 0]), float(uv[1, 1])), size_px, 20.0, 1.0, colour)
+    look_alike = Shape2D("square", (820.0, 760.0), 90.0, 33.0)
+    img = render_plate(SIM, SQUARE, T, Nuisances(noise_sigma=2.0, distractors=(hide, look_alike)),
+                       np.random.default_rng(5))
+    unguarded = Detector.from_reference(reference_image("sim"), dataclasses.replace(params, near_match_shape_widen=1.0))
+    d = unguarded.detect(img)
+    assert d.found and np.hypot(*(d.corners_px.mean(axis=0) - [820.0, 760.0])) < 2   # the hazard
+    d = sim_detector(params).detect(img)
+    assert not d.found and d.reason == vp.AMBIGUOUS

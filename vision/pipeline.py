@@ -69,6 +69,7 @@ class PipelineParams:
     tracking_max_cost: float = 1.5
     area_vs_reference: tuple[float, float] = (0.02, 25.0)
     near_match_widen: float = 2.0
+    near_match_shape_widen: float = 3.5
     harris_window_px: int = 7
     harris_block_px: int = 3
     harris_ksize: int = 3
@@ -89,7 +90,7 @@ _SECTIONS = {
     "segmentation": ("polarity", "scale", "gaussian_sigma_px", "retry_levels", "min_area_px", "max_blobs"),
     "match": ("min_solidity", "min_quad_fit", "min_convexity", "rectangularity_tol", "circularity_rel_tol",
               "aspect_log_tol", "ambiguity_area_ratio", "tracking_ambiguity_cost", "tracking_max_cost", "area_vs_reference",
-              "near_match_widen"),
+              "near_match_widen", "near_match_shape_widen"),
     "corners": ("harris_window_px", "harris_block_px", "harris_ksize", "harris_k", "harris_min_ratio",
                 "edge_samples", "edge_half_px", "edge_margin_px", "edge_max_residual_px", "edge_min_inliers",
                 "max_corner_shift_px", "border_margin_px"),
@@ -127,6 +128,7 @@ def load_params(path: str | Path | None = None) -> PipelineParams:
         tracking_max_cost=mat.num("tracking_max_cost", d.tracking_max_cost, positive=True),
         area_vs_reference=_area_range(mat, d.area_vs_reference),
         near_match_widen=mat.num("near_match_widen", d.near_match_widen, lo=1.0),
+        near_match_shape_widen=mat.num("near_match_shape_widen", d.near_match_shape_widen, lo=1.0),
         harris_window_px=cor.int("harris_window_px", d.harris_window_px, lo=2, hi=64),
         harris_block_px=cor.int("harris_block_px", d.harris_block_px, lo=2, hi=15),
         harris_ksize=ksize,
@@ -349,16 +351,20 @@ def describe(contour: np.ndarray, shape_hw: tuple[int, int]) -> Blob:
     )
 
 
-def is_plate_like(b: Blob, p: PipelineParams) -> bool:
-    """Gates that hold for every perspective view of a plate: a convex quadrilateral."""
-    return (b.quad is not None and b.solidity >= p.min_solidity and b.quad_fit >= p.min_quad_fit
-            and b.convexity >= p.min_convexity)
+def is_plate_like(b: Blob, p: PipelineParams, widen: float = 1.0) -> bool:
+    """Gates that hold for every perspective view of a plate: a convex quadrilateral
+    (each shortfall from 1 allowed ``widen`` times its configured size)."""
+    return (b.quad is not None and b.solidity >= 1 - widen * (1 - p.min_solidity)
+            and b.quad_fit >= 1 - widen * (1 - p.min_quad_fit)
+            and b.convexity >= 1 - widen * (1 - p.min_convexity))
 
 
-def matches_reference(b: Blob, ref: Blob, p: PipelineParams, widen: float = 1.0) -> bool:
-    """Shape gates against the reference blob (tolerances, times ``widen``, wide enough
-    for 35 deg of tilt)."""
-    return (is_plate_like(b, p)
+def matches_reference(b: Blob, ref: Blob, p: PipelineParams, widen: float = 1.0,
+                      shape_widen: float | None = None) -> bool:
+    """Shape gates against the reference blob (tolerances times ``widen``, wide enough
+    for 35 deg of tilt) and the convex-quadrilateral gates (widened by ``shape_widen``,
+    default ``widen``)."""
+    return (is_plate_like(b, p, widen if shape_widen is None else shape_widen)
             and p.area_vs_reference[0] <= b.area / ref.area <= p.area_vs_reference[1]
             and abs(b.rectangularity - ref.rectangularity) <= widen * p.rectangularity_tol
             and abs(math.log((1 + b.circularity) / (1 + ref.circularity))) <= widen * p.circularity_rel_tol
@@ -403,9 +409,10 @@ def select_blob(blobs: list[Blob], ref: Blob, p: PipelineParams,
         if len(cands) > 1 and cands[1][0].area >= p.ambiguity_area_ratio * cands[0][0].area:
             return None, AMBIGUOUS
         # A larger blob that nearly matches may be the plate in a view beyond the
-        # tolerances: then a smaller look-alike must not win.
+        # tolerances, or with a corner hidden (a bump or a bite takes its solidity
+        # down to about 0.84): then a smaller look-alike must not win.
         near = [b for b in blobs if b.area > cands[0][0].area and not b.touches_border
-                and matches_reference(b, ref, p, p.near_match_widen)]
+                and matches_reference(b, ref, p, p.near_match_widen, p.near_match_shape_widen)]
         if near:
             return None, AMBIGUOUS
     else:
