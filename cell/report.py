@@ -58,8 +58,7 @@ def fig_views(run: Run, path: Path) -> None:
 
 
 def fig_image_trajectory(run: Run, path: Path) -> None:
-    f = run.series("f_px") if run.events else np.empty((0, 8))
-    fp = run.series("f_plan_px") if run.events else np.empty((0, 8))
+    f, fp = run.series("f_px", (8,)), run.series("f_plan_px", (8,))
     fd = np.asarray(run.start.get("fd_px", np.full(8, np.nan)), float)
     plots.image_trajectory(path, f, fp, fd, _image_size(run))
 
@@ -88,8 +87,7 @@ def fig_camera_pose(run: Run, path: Path) -> None:
 
 
 def fig_velocity_errors(run: Run, path: Path) -> None:
-    V = run.series("V") if run.events else np.empty((0, 6))
-    f = run.series("f_px") if run.events else np.empty((0, 8))
+    V, f = run.series("V", (6,)), run.series("f_px", (8,))
     fd = np.asarray(run.start.get("fd_px", np.full(8, np.nan)), float)
     dt = float(run.start.get("servo", {}).get("dt", 1.0))
     plots.velocity_errors(path, np.arange(len(V)), V, f - fd, x_label="iteration", per="iter" if dt == 1.0 else "s")

@@ -171,10 +171,15 @@ class Run:
         name = self.start.get("reference_image")
         return self.path / name if name else None
 
-    def series(self, key: str) -> np.ndarray:
-        """One field over the events as an array (rows with the field missing are NaN)."""
+    def series(self, key: str, shape: tuple[int, ...] = ()) -> np.ndarray:
+        """One field over the events as an array (rows with the field missing are NaN).
+
+        ``shape``: a row's shape when no event has the field (a plate never found).
+        """
         rows = [e.get(key) for e in self.events]
-        shape = next((np.shape(r) for r in rows if r is not None), ())
+        shape = next((np.shape(r) for r in rows if r is not None), shape)
+        if not rows:
+            return np.empty((0, *shape))
         return np.array([np.full(shape, np.nan) if r is None else np.asarray(r, dtype=float) for r in rows])
 
 

@@ -41,3 +41,11 @@ def test_report_of_a_killed_run(tmp_path):
     page = make_report(killed_run(tmp_path), tmp_path / "rep")
     html = check_report(page)
     assert "INTERRUPTED" in html
+
+
+def test_report_of_a_run_that_never_saw_the_plate(tmp_path):
+    from dataclasses import replace
+
+    _, path = servo(replace(load_cell_config(), remove_plate_at_frame=0), out_root=tmp_path, console=quiet())
+    html = check_report(make_report(path))
+    assert "features_lost (exit code 4)" in html
