@@ -52,7 +52,7 @@ class ReplayResult:
 
 
 def _detector(run: Run, vision_params: Path | None):
-    from vision.pipeline import Detector, load_params
+    from vision.pipeline import Detector, ReferenceImageError, load_params
 
     ref_path = run.reference_path()
     if ref_path is None or not ref_path.is_file():
@@ -60,8 +60,10 @@ def _detector(run: Run, vision_params: Path | None):
     params_file = vision_params
     if params_file is None and (run.path / "vision.yaml").is_file():
         params_file = run.path / "vision.yaml"
-    reference = cv2.imread(str(ref_path), cv2.IMREAD_COLOR)
-    return Detector.from_reference(reference, load_params(params_file))
+    try:
+        return Detector.from_reference_file(ref_path, load_params(params_file))
+    except ReferenceImageError as exc:
+        raise RunFolderError(str(exc)) from None
 
 
 def _corner_diff(rec, new) -> float:
@@ -76,13 +78,17 @@ def replay(run_dir: str | Path, *, corner_tol_px: float = CORNER_TOL_PX, twist_t
            vision_params: Path | None = None) -> ReplayResult:
     run = read_run(run_dir)
     st = run.start
-    camera = Camera(**st["camera"])
-    settings = servo_settings_from_dict(st["servo"])
-    f_T_c = np.asarray(st["f_T_c"], float)
-    b_T_o = None if st.get("b_T_o") is None else np.asarray(st["b_T_o"], float)
+    try:
+        camera = Camera(**st["camera"])
+        settings = servo_settings_from_dict(st["servo"])
+        f_T_c = np.asarray(st["f_T_c"], float).reshape(4, 4)
+        b_T_o = None if st.get("b_T_o") is None else np.asarray(st["b_T_o"], float).reshape(4, 4)
+        fd_rec = np.asarray(st["fd_px"], float).reshape(8)
+    except (KeyError, TypeError, ValueError) as exc:
+        raise RunFolderError(f"{run.path / 'start.json'}: not a servo run's start document "
+                             f"({type(exc).__name__}: {exc})") from None
     detector = _detector(run, vision_params)
     diffs: list[Difference] = []
-    fd_rec = np.asarray(st["fd_px"], float)
     if st.get("reference_source") == "image":
         fd = np.asarray(detector.reference_corners_px, float).reshape(8)
         d = _corner_diff(fd_rec, fd)

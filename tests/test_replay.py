@@ -56,9 +56,14 @@ def test_a_killed_run_replays(tmp_path):
     assert res.interrupted and res.iterations >= 4 and not res.differences
 
 
-def test_not_a_run_folder_exits_2(tmp_path):
+def test_not_a_run_folder_exits_2(tmp_path, fresh_run):
     p = subprocess.run([*CELL, "replay", str(tmp_path)], capture_output=True, text=True, timeout=60)
     assert p.returncode == 2 and "not a run folder" in p.stderr
+    copy = tmp_path / "no-plate"
+    shutil.copytree(fresh_run, copy)
+    cv2.imwrite(str(copy / "reference.png"), np.full((576, 1024, 3), 200, np.uint8))  # the detector cannot be rebuilt
+    p = subprocess.run([*CELL, "replay", str(copy)], capture_output=True, text=True, timeout=60)
+    assert p.returncode == 2 and "reference.png: no plate found" in p.stderr, p.stderr
 
 
 def test_changed_pipeline_parameters_show_up(fresh_run, tmp_path):
