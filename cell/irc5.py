@@ -18,6 +18,7 @@ import numpy as np
 
 from . import protocol as P
 from .config import ConfigError
+from .geometry import pose_to_mm_quat
 from .link import (CommandRefused, LinkError, LinkTimeout, RobotState, StalePose, require_done, command_for,
                    preflight)
 
@@ -229,9 +230,14 @@ class IRC5Link:
             return self._seq
 
     def _exchange(self, session: _Session, seq: int, name: str, tmp: str, text: str,
-                  on_sent: Callable[[], None] | None = None) -> P.State:
-        """Commit the file, wait for the state answering ``seq``; resend the same seq on timeout."""
+                  on_sent: Callable[[], None] | None = None, motion_s: float = 0.0) -> P.State:
+        """Commit the file, wait for the state answering ``seq``; resend the same seq on timeout.
+
+        Each attempt waits ``ack_timeout_s`` beyond ``motion_s``, the least time the move
+        itself takes (the controller answers a move once it has ended).
+        """
         t = self.cfg.timeouts
+        wait_s = t.ack_timeout_s + motion_s
         for attempt in range(t.resends + 1):
             session.commit(name, tmp, text)
             if attempt == 0 and on_sent is not None:
@@ -239,14 +245,14 @@ class IRC5Link:
             try:
                 # A stop that overtook this command answers with its own, newer seq: the
                 # command was stopped too, and waiting for its own seq would only time out.
-                st = self._fetch(session, time.monotonic() + t.ack_timeout_s, f"ack of seq {seq}",
+                st = self._fetch(session, time.monotonic() + wait_s, f"ack of seq {seq}",
                                  accept=lambda s: (s.seq == seq and s.status != P.Status.READY)
                                  or (s.seq > seq and s.status == P.Status.STOPPED))
                 self._note(st)
                 return st
             except _Expired as exc:
                 last = exc
-        raise LinkTimeout(seq, f"no acknowledgement of seq {seq} within {t.ack_timeout_s:g} s, "
+        raise LinkTimeout(seq, f"no acknowledgement of seq {seq} within {wait_s:g} s, "
                                f"{t.resends} resends ({last})")
 
     def move(self, b_T_f_target: np.ndarray, speed_mm_s: float | None = None,
@@ -260,10 +266,13 @@ class IRC5Link:
         speed = self.cfg.motion.speed_mm_s if speed_mm_s is None else float(speed_mm_s)
         cmd = command_for(0, b_T_f_target, speed)
         preflight(cmd, current, self.cfg.limits)
+        cur_p, cur_q = pose_to_mm_quat(current.b_T_f)
+        motion_s = P.nominal_move_s(cmd.p_mm, cmd.quat, cmd.speed_mm_s, cur_p, cur_q,
+                                    self.cfg.motion.orient_speed_deg_s)
         seq = self._next_seq()
         text = P.encode_command(P.Command(seq, cmd.p_mm, cmd.quat, cmd.speed_mm_s))
         with self._lock:
-            st = self._exchange(self._main, seq, P.CMD_FILE, P.CMD_TMP, text, on_sent)
+            st = self._exchange(self._main, seq, P.CMD_FILE, P.CMD_TMP, text, on_sent, motion_s)
         if st.seq != seq:
             raise CommandRefused(P.Status.STOPPED, f"stopped by the stop command seq {st.seq}", seq)
         return require_done(RobotState.from_protocol(st))

@@ -232,9 +232,7 @@ class Controller:
         """The time MoveL needs: the slowest of TCP speed, orientation speed, joint speeds."""
         cur_p, cur_q = pose_to_mm_quat(self.arm.b_T_f())
         q_now = self.arm.q_rad()
-        unit = np.asarray(d.quat) / np.linalg.norm(d.quat)
-        t = max(math.dist(d.p_mm, cur_p) / d.speed_mm_s,
-                P.rotation_step_deg(unit, cur_q) / self.cfg.motion.orient_speed_deg_s,
+        t = max(P.nominal_move_s(d.p_mm, d.quat, d.speed_mm_s, cur_p, cur_q, self.cfg.motion.orient_speed_deg_s),
                 float(np.max(np.abs(d.q_target_rad - q_now) / self.arm.robot.qd_max_rad_s)))
         return t / self.speedup
 

@@ -348,6 +348,15 @@ def rotation_step_deg(q_a, q_b) -> float:
     return 2.0 * math.degrees(math.acos(dot))
 
 
+def nominal_move_s(p_mm, quat, speed_mm_s: float, cur_p_mm, cur_quat, orient_speed_deg_s: float) -> float:
+    """The least time MoveL takes to a checked target (s): TCP speed and orientation speed.
+
+    The joints' speed limits can only make it longer (the mock adds them).
+    """
+    unit = np.asarray(quat, dtype=float) / np.linalg.norm(quat)
+    return max(math.dist(p_mm, cur_p_mm) / speed_mm_s, rotation_step_deg(unit, cur_quat) / orient_speed_deg_s)
+
+
 def check_target(p_mm, quat, speed_mm_s: float, cur_p_mm, cur_quat, limits: Limits) -> tuple[Status, str] | None:
     """The limits check shared by the PC (before sending) and the controller.
 

@@ -18,7 +18,7 @@ polling:
   controller_poll_s: 0.004  # RAPID's WaitTime between looks at cmd.txt / stop.txt
   heartbeat_s: 0.5          # the controller rewrites state.txt this often while idle
 timeouts:
-  ack_timeout_s: 5.0        # per attempt: command written -> its acknowledgement
+  ack_timeout_s: 5.0        # per attempt: command written -> its acknowledgement, beyond the move's own time
   resends: 2                # attempts after the first, same seq (never re-executed)
   stale_after_s: 2.0        # state.txt unchanged this long: StalePose
   incomplete_timeout_s: 1.0 # a file without its END line this long is malformed

@@ -415,6 +415,14 @@ def _quiet_move(link, T):
         pass
 
 
+def test_a_move_longer_than_the_ack_timeout_is_waited_for_not_resent():
+    # The controller answers a move when it has ended: the wait counts from there.
+    cfg = fast_config(ack_timeout_s=0.1, resends=0)
+    with cell(speedup=1.0, cfg=cfg) as (mock, link):
+        st = link.move(shifted(link.read_state().b_T_f, dz_m=-0.03))  # 0.3 s at 100 mm/s
+        assert (st.seq, st.status) == (1, P.Status.DONE) and mock.executed() == [1]
+
+
 @pytest.mark.parametrize("speedup", [1.0, 10.0])
 def test_a_move_takes_the_time_its_speed_implies(speedup):
     with cell(speedup=speedup) as (mock, link):
