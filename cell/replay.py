@@ -125,14 +125,23 @@ def replay(run_dir: str | Path, *, corner_tol_px: float = CORNER_TOL_PX, twist_t
         f = new.reshape(8)
         if task is None:
             task = task_for(settings, camera, f, fd)
-        step = servo_step(ev["k"], f, np.asarray(ev["pose"]["b_T_f"], float), task=task, f_T_c=f_T_c,
-                          settings=settings, b_T_o=b_T_o)
-        if ev.get("V") is None:
+        try:
+            V, failed = servo_step(ev["k"], f, np.asarray(ev["pose"]["b_T_f"], float), task=task, f_T_c=f_T_c,
+                                   settings=settings, b_T_o=b_T_o).V, None
+        except ValueError as exc:  # a corner's ray misses the target plane: the loop's control_error
+            V, failed = None, f"control error ({exc})"
+        V_rec = ev.get("V")
+        if rec is None or (V_rec is None and V is None):  # no recorded detection: reported above
             continue
-        dv = float(np.max(np.abs(np.asarray(ev["V"], float) - step.V)))
+        if V_rec is None or V is None:  # one side failed the control step
+            max_v = float("inf")
+            diffs.append(Difference(ev["k"], "twist", "control error" if V_rec is None else np.round(V_rec, 6).tolist(),
+                                    failed or V.round(6).tolist(), max_v))
+            continue
+        dv = float(np.max(np.abs(np.asarray(V_rec, float) - V)))
         max_v = max(max_v, dv)
         if dv > twist_tol:
-            diffs.append(Difference(ev["k"], "twist", np.round(ev["V"], 6).tolist(), step.V.round(6).tolist(), dv))
+            diffs.append(Difference(ev["k"], "twist", np.round(V_rec, 6).tolist(), V.round(6).tolist(), dv))
     return ReplayResult(n, tuple(diffs), max_c, max_v, run.interrupted)
 
 

@@ -91,3 +91,18 @@ def test_a_missing_or_unreadable_frame_is_a_difference(fresh_run, tmp_path):
     assert res.iterations == len(read_run(copy).events) - 2
     p = subprocess.run([*CELL, "replay", str(copy)], capture_output=True, text=True, timeout=120)
     assert p.returncode == 1 and "iteration 7: frame frames/000007.png missing" in p.stdout
+
+
+def test_a_control_step_that_fails_on_replay_is_a_difference(fresh_run, tmp_path):
+    import json
+
+    # the target plane moved behind the camera: every replayed depth fails, as a run's control_error
+    copy = tmp_path / "plane"
+    shutil.copytree(fresh_run, copy)
+    start = json.loads((copy / "start.json").read_text())
+    start["b_T_o"][2][3] += 5.0
+    (copy / "start.json").write_text(json.dumps(start))
+    res = replay(copy)
+    twists = [d for d in res.differences if d.what == "twist"]
+    assert len(twists) == res.iterations and all(str(d.replayed).startswith("control error") for d in twists)
+    assert res.max_corner_diff_px == 0.0
