@@ -168,6 +168,7 @@ def test_features_lost_mid_run_stops_before_the_next_command(tmp_path):
     assert len(r.events) == 7 and r.events[-1]["state"] == "features_lost"
     assert r.events[-1]["detection"]["corners_px"] is None and not r.events[-1]["sent"]
     assert r.stop["summary"]["commands_sent"] == 6
+    assert "stop_command" not in r.stop["summary"]  # the controller answered the stop with STOPPED
 
 
 def test_silent_controller_stops_with_exit_6(tmp_path):
@@ -212,6 +213,7 @@ def test_refused_target_is_never_sent(tmp_path):
     assert last["b_T_f_target"][2][3] * 1000 < 650.0
     assert all(e["b_T_f_target"][2][3] * 1000 >= 650.0 for e in r.events[:-1])
     assert r.stop["summary"]["commands_sent"] == len(r.events) - 1
+    assert "stop_command" not in r.stop["summary"]
 
 
 def _slow_config(tmp_path, speedup=1.0, **sim):
@@ -244,7 +246,7 @@ def test_ctrl_c_stops_the_run_and_exits_130(tmp_path):
     r = read_run(folder)
     assert_complete(r, "interrupted")
     assert 3 <= len(r.events) < 40
-    assert "interrupted" in out
+    assert "interrupted" in out and "stop_command" not in r.stop["summary"]
 
 
 def test_run_folder_removed_mid_run_stops_with_exit_11(tmp_path):
