@@ -20,6 +20,7 @@ import cv2
 import numpy as np
 
 from . import plots
+from .files import atomic_write
 from .geometry import rpy_from_T
 from .runlog import Run, read_run
 
@@ -133,7 +134,7 @@ figure{{margin:1em 0}}</style></head>
 </body></html>
 """
     path = out / "index.html"
-    path.write_text(page)
+    atomic_write(path, page.encode())  # a page is there whole or not at all
     return path
 
 
