@@ -191,16 +191,14 @@ def _servo_settings(sec: Section) -> ServoSettings:
     )
 
 
-def _workspace_override(ws: Section, irc5_path: Path | None) -> dict | None:
-    """``simulation.workspace_mm``: flange box bounds (mm) replacing the link config's, checked
-    against the bounds they leave in place (a min at or above its max would refuse every target)."""
-    from .protocol import load_link_config
-
+def _workspace_override(ws: Section, box) -> dict | None:
+    """``simulation.workspace_mm``: flange box bounds (mm) replacing those of the link's limits
+    ``box``, checked against the bounds they leave in place (a min at or above its max would
+    refuse every target)."""
     ws.unknown_keys({"x_min", "x_max", "y_min", "y_max", "z_min", "z_max"})
     over = {k: ws.num(k) for k in ws.data}
     if not over:
         return None
-    box = load_link_config(irc5_path).limits
     for axis in "xyz":
         lo, hi = (over.get(f"{axis}_{end}", getattr(box, f"{axis}_{end}")) for end in ("min", "max"))
         if lo >= hi:
@@ -215,16 +213,21 @@ TOP_KEYS = {"world", "camera", "robot", "flange_T_camera", "plate", "simulation"
 
 
 def load_cell_config(path: str | Path | None = None, *, scenario: str | None = None) -> CellConfig:
-    """The cell of ``path`` (default: the built-in simulated cell, config/cell.yaml), validated.
+    """The cell of ``path`` (default: the built-in simulated cell, config/cell.yaml), validated,
+    the link's file (``irc5``) included, so that no config error waits for a device to open.
 
     ``scenario`` overrides ``simulation.scenario`` (``cell servo --scenario test6``).
     """
+    from .protocol import load_link_config
+
     path = Path(path) if path is not None else DEFAULT_CONFIG
     data = load_yaml(path)
     sec = Section(path, data)
     sec.unknown_keys(TOP_KEYS)
     base = path.resolve().parent
     world = sec.str("world", "simulated", choices=("simulated", "real"))
+    irc5_path = _path(sec, "irc5", base, None if world == "simulated" else ...)
+    link = load_link_config(irc5_path)
     cam_name = sec.str("camera", "webcam")
     try:
         camera = load_camera(cam_name)
@@ -249,8 +252,7 @@ def load_cell_config(path: str | Path | None = None, *, scenario: str | None = N
     if world == "simulated":
         sim = sec.sub("simulation", {})
         sim.unknown_keys({"scenario", "speedup", "nuisances", "remove_plate_at_frame", "workspace_mm"})
-        irc5_path = _path(sec, "irc5", base, None)
-        workspace = _workspace_override(sim.sub("workspace_mm", {}), irc5_path)
+        workspace = _workspace_override(sim.sub("workspace_mm", {}), link.limits)
         name = scenario or sim.str("scenario", "test5")
         try:
             exp = load_experiment(name)
@@ -281,7 +283,7 @@ def load_cell_config(path: str | Path | None = None, *, scenario: str | None = N
     if common["reference_image"] is None:
         raise ref.error("image", None, "the real cell needs a reference image (the desired view)")
     return CellConfig(**common, b_T_o=sec.pose("target_plane") if sec.has("target_plane") else None,
-                      experiment=None, source=source, irc5_path=_path(sec, "irc5", base))
+                      experiment=None, source=source, irc5_path=irc5_path)
 
 
 def check_depth_source(cfg: CellConfig) -> None:

@@ -300,6 +300,21 @@ def test_example_config_validates_and_a_missing_camera_stops_at_start_up(tmp_pat
     assert "camera 0" in p.stderr and not out.exists()
 
 
+def test_a_bad_link_file_is_a_config_error_before_any_device_opens(tmp_path):
+    from vision.render import render_plate
+
+    sim = load_cell_config()
+    path = _real_cell(tmp_path, render_plate(sim.camera, sim.plate, experiment_geometry(sim)[1]))
+    link = yaml.safe_load((CONFIG_DIR / "irc5.yaml").read_text())
+    link["connection"]["port"] = 99999
+    (tmp_path / "irc5.yaml").write_text(yaml.safe_dump(link))  # found next to the cell file first
+    out = tmp_path / "runs"
+    p = subprocess.run([*CELL, "servo", "--config", str(path), "--out", str(out)], capture_output=True, text=True,
+                       timeout=60, env={**os.environ, "OPENCV_LOG_LEVEL": "OFF"})
+    assert p.returncode == 2 and "irc5.yaml: field 'connection.port' = 99999" in p.stderr, p.stderr
+    assert not out.exists()
+
+
 def test_reference_without_a_plate_is_refused_at_start_up(tmp_path):
     path = _real_cell(tmp_path, np.full((576, 1024, 3), 200, np.uint8))
     out = tmp_path / "runs"
