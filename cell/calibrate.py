@@ -2,8 +2,11 @@
 
 A grid search for the gains whose undisturbed settling times (1 px, robot body,
 paper profile) come nearest the paper's 12.3 / 14.7 / 10.8 s on Tests 1-3, in the
-sense of the summed squared log ratio. ``cell calibrate-pdsmc`` prints the best
-gains and their settling times; config/profiles.yaml holds the chosen ones.
+sense of the summed squared log ratio. The grid keeps both the derivative and the
+switching term on (Kd > 0, eta > 0): with either off the law is no longer a PD-SMC
+(Kd = eta = 0 is eq. 5's IBVS with lambda = Kp, which settles about as near).
+``cell calibrate-pdsmc`` prints the best gains and their settling times;
+config/profiles.yaml holds the first of them.
 """
 
 from __future__ import annotations
@@ -17,7 +20,7 @@ from .robot import robot_from_file
 from .scenario import load_scenario
 from .study import PAPER_TABLE4, Case, PDSMCGains, load_profile, run_case
 
-GRID = dict(kp=(0.3, 0.4, 0.5, 0.6, 0.8), kd=(0.0, 0.02, 0.05), eta=(0.0, 2.0, 5.0, 10.0), phi=(20.0, 50.0, 100.0))
+GRID = dict(kp=(0.3, 0.4, 0.5, 0.6, 0.8), kd=(0.02, 0.05), eta=(2.0, 5.0, 10.0), phi=(20.0, 50.0, 100.0))
 TESTS = ("test1", "test2", "test3")
 
 

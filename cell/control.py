@@ -18,17 +18,15 @@ import numpy as np
 
 
 def pinv_apply(J: np.ndarray, r: np.ndarray) -> np.ndarray:
-    """pinv(J) @ r for a full-column-rank J (8, 6), via the normal equations.
+    """pinv(J) @ r: the Moore-Penrose solution of eq. 5 and eq. 11, by SVD (``lstsq``).
 
-    Equal to the Moore-Penrose pseudo-inverse for 4 non-degenerate points, at a
-    fraction of an SVD's cost (this runs every control step); falls back to lstsq
-    when J^T J is singular (degenerate features).
+    Well defined for a singular J too (coincident or collinear features, the camera
+    on a singular pose): singular values below numpy's default cutoff are dropped,
+    so the twist stays the minimum-norm least-squares one instead of blowing up.
+    (The normal equations J^T J x = J^T r are about 6 us cheaper per step but square
+    the condition number and return garbage, not an error, near a singular J.)
     """
-    A = J.T @ J
-    try:
-        return np.linalg.solve(A, J.T @ r)
-    except np.linalg.LinAlgError:
-        return np.linalg.lstsq(J, r, rcond=None)[0]
+    return np.linalg.lstsq(J, r, rcond=None)[0]
 
 
 @dataclass

@@ -18,7 +18,12 @@ import numpy as np
 from .camera import Camera, load_camera
 from .config import CONFIG_DIR, ConfigError, Section, load_yaml, resolve_named
 from .geometry import inv_T, make_T
+from .planning import DEFAULT_BEZIER_HANDLES, TRAJECTORIES
 from .target import Plate
+
+#: Largest RMS misfit (px) accepted between given pixel corners and the plate seen
+#: at the pose planar PnP recovers from them (Table 3's corners fit to < 0.5 px).
+PNP_TOLERANCE_PX = 1.0
 
 
 @dataclass(frozen=True)
@@ -50,6 +55,7 @@ class Scenario:
     disturbance: Disturbance | None = None
     source: str = ""
     pnp_residual_px: float = 0.0  # RMS misfit of the given pixel corners (0 for given poses)
+    bezier_handles: tuple = DEFAULT_BEZIER_HANDLES  # (along, across) of P1 and P2 (cell/planning.py)
 
     @property
     def f0_px(self) -> np.ndarray:
@@ -86,7 +92,9 @@ def pose_from_corners(camera: Camera, plate: Plate, uv_px: np.ndarray) -> tuple[
 
 
 def default_placement() -> np.ndarray:
-    return Section(CONFIG_DIR / "placement.yaml", load_yaml(CONFIG_DIR / "placement.yaml")).pose("b_T_o")
+    sec = Section(CONFIG_DIR / "placement.yaml", load_yaml(CONFIG_DIR / "placement.yaml"))
+    sec.unknown_keys({"b_T_o"})
+    return sec.pose("b_T_o")
 
 
 def _corners(sec: Section, key: str, camera: Camera) -> np.ndarray:
@@ -104,7 +112,7 @@ def load_scenario(name_or_path: str) -> Scenario:
     path = resolve_named(name_or_path, "scenarios", "scenario")
     sec = Section(path, load_yaml(path))
     sec.unknown_keys({"name", "camera", "plate", "initial_px", "desired_px", "initial_pose", "desired_pose",
-                      "b_T_o", "gains", "trajectory_gains", "disturbance"})
+                      "b_T_o", "gains", "trajectory_gains", "disturbance", "bezier_handles"})
     try:
         camera = load_camera(sec.str("camera", "sim"))
     except ConfigError as exc:
@@ -120,10 +128,24 @@ def load_scenario(name_or_path: str) -> Scenario:
             raise sec.error(f"{which}_px", sec.raw(f"{which}_px", None),
                             f"give exactly one of {which}_px (pixel corners) or {which}_pose")
         if sec.has(f"{which}_pose"):
-            poses[which] = sec.pose(f"{which}_pose")
+            key = f"{which}_pose"
+            poses[which] = sec.pose(key)
+            uv = plate.features_px(camera, inv_T(poses[which])).reshape(4, 2)
+            if not camera.in_view(uv):
+                raise sec.error(key, sec.raw(key), f"the plate is not in the {camera.width_px}x{camera.height_px} "
+                                f"image from this pose (corners at {np.round(uv, 1).tolist()} px)")
         else:
-            uv = _corners(sec, f"{which}_px", camera)
-            poses[which], rms = pose_from_corners(camera, plate, uv)
+            key = f"{which}_px"
+            uv = _corners(sec, key, camera)
+            try:
+                poses[which], rms = pose_from_corners(camera, plate, uv)
+            except (ValueError, cv2.error) as exc:
+                raise sec.error(key, sec.raw(key), str(exc)) from None
+            if not rms <= PNP_TOLERANCE_PX:
+                raise sec.error(key, sec.raw(key), f"these corners do not fit a {plate.width_m:g} x {plate.height_m:g} m "
+                                f"plate: planar PnP leaves an RMS misfit of {rms:.2f} px (at most "
+                                f"{PNP_TOLERANCE_PX:g}); check the plate size and the corner order (clockwise "
+                                f"on screen, corner 1 top right in the desired view)")
             residual = max(residual, rms)
 
     b_T_o = sec.pose("b_T_o") if sec.has("b_T_o") else default_placement()
@@ -134,8 +156,8 @@ def load_scenario(name_or_path: str) -> Scenario:
     for traj in tgs.data:
         t = tgs.sub(traj)
         t.unknown_keys({"kp", "ks"})
-        if traj not in ("line", "spline", "bezier"):
-            raise tgs.error(traj, tgs.data[traj], "unknown trajectory (line, spline, bezier)")
+        if traj not in TRAJECTORIES:
+            raise tgs.error(traj, tgs.data[traj], f"unknown trajectory ({', '.join(TRAJECTORIES)})")
         tg[traj] = (t.num("kp", positive=True), t.num("ks", nonneg=True))
     dist = None
     if sec.has("disturbance"):
@@ -145,9 +167,15 @@ def load_scenario(name_or_path: str) -> Scenario:
                            d.num("start_s", nonneg=True), d.num("end_s", nonneg=True))
         if dist.end_s <= dist.start_s:
             raise d.error("end_s", dist.end_s, "must be after start_s")
+        if dist.kind == "relative" and dist.magnitude <= -1.0:
+            raise d.error("magnitude", dist.magnitude, "a relative disturbance must be > -1 (Z_hat = (1 + magnitude) Z "
+                          "must stay positive)")
+    handles = DEFAULT_BEZIER_HANDLES
+    if sec.has("bezier_handles"):
+        handles = sec.matrix("bezier_handles", 2, 2)
     return Scenario(
         name=sec.str("name", Path(path).stem), camera=camera, plate=plate,
         o_T_c0=poses["initial"], o_T_cd=poses["desired"], b_T_o=b_T_o,
         kp=g.num("kp", 0.9, positive=True), ks=g.num("ks", 0.01, nonneg=True), trajectory_gains=tg,
-        disturbance=dist, source=str(path), pnp_residual_px=residual,
+        disturbance=dist, source=str(path), pnp_residual_px=residual, bezier_handles=handles,
     )

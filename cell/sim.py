@@ -4,8 +4,12 @@ Each step (dt_s, 0.1 s by default): project the plate into the camera, choose th
 depths the controller is given, step the servo task (cell/task.py: reference, J_hat
 of eq. 3, twist V), hold V over dt. Two bodies:
 ``robot`` (the IRB 1200 carries the camera: joint rates by eq. 12, the whole
-vector scaled into the Table 1 speed limits) and ``free`` (the camera pose moves
-by the exact SE(3) exponential of V over dt).
+vector scaled into the Table 1 speed limits and held over dt) and ``free`` (the
+camera pose moves by the exact SE(3) exponential of V over dt).
+
+A run stops early, as a real cell would, when a feature leaves the image
+(``stop_reason`` "lost") or when a joint reaches its position limit ("joint_limit":
+the arm is put at the limit, recorded, and the run ends there).
 
 :func:`simulate` returns a :class:`SimLog` of per-step arrays; metrics and figures
 are computed from it elsewhere.
@@ -41,7 +45,6 @@ class SimSettings:
     depth: str = "true"
     fixed_depth_m: float = 0.5
     feedforward: str = "analytic"
-    stop_on_lost: bool = True
     disturbance: Disturbance | None = None
 
 
@@ -54,6 +57,7 @@ class SimLog:
     f_ref_px: np.ndarray  # (N, 8) the reference the controller regulated to (plan or fd)
     f_plan_px: np.ndarray  # (N, 8) the plan f(t)
     e_px: np.ndarray  # (N, 8) f - f_ref
+    fdot_plan_px_s: np.ndarray  # (N, 8) the plan's rate as fed forward (analytic or sampled)
     V: np.ndarray  # (N, 6) m/s, rad/s in the camera frame
     q_rad: np.ndarray  # (N, 6) joint angles (NaN for the free body)
     qd_rad_s: np.ndarray  # (N, 6) joint rates applied (after speed scaling)
@@ -61,15 +65,22 @@ class SimLog:
     o_T_c: np.ndarray  # (N, 4, 4) the camera in the plate frame
     Z_m: np.ndarray  # (N, 4) true corner depths
     Z_hat_m: np.ndarray  # (N, 4) depths the controller used
-    fd_px: np.ndarray  # (8,)
-    lost: bool  # a feature left the image and the run stopped
     step_wall_ms: np.ndarray  # (N,) wall time of each closed-loop step
+    fd_px: np.ndarray  # (8,)
+    stop_reason: str | None = None  # None: ran to run_s; "lost" or "joint_limit": stopped at the last row
+
+    @property
+    def lost(self) -> bool:
+        """A feature left the image and the run stopped."""
+        return self.stop_reason == "lost"
 
 
 def _estimate_depths(scn: Scenario, f_px: np.ndarray) -> np.ndarray:
     """Depths from the image alone: planar PnP of the current corners with the known plate."""
     obj = scn.plate.corners_o()
     ok, rvec, tvec = cv2.solvePnP(obj, f_px.reshape(4, 1, 2), scn.camera.K, None, flags=cv2.SOLVEPNP_SQPNP)
+    if not ok:
+        raise ValueError(f"scenario {scn.name}: planar PnP found no pose for the features {f_px} (depth 'estimated')")
     R = cv2.Rodrigues(rvec)[0]
     return (obj @ R.T + tvec.reshape(3))[:, 2]
 
@@ -102,19 +113,20 @@ def simulate(scn: Scenario, controller, plan: Plan, settings: SimSettings, robot
     task = ServoTask(controller, plan, cam, settings.feedforward)
 
     rec = {k: np.full((n,) + s, np.nan) for k, s in dict(
-        t_s=(), f_px=(8,), f_ref_px=(8,), f_plan_px=(8,), e_px=(8,), V=(6,), q_rad=(6,), qd_rad_s=(6,),
-        speed_ratio=(), o_T_c=(4, 4), Z_m=(4,), Z_hat_m=(4,), step_wall_ms=()).items()}
-    lost = False
+        t_s=(), f_px=(8,), f_ref_px=(8,), f_plan_px=(8,), e_px=(8,), fdot_plan_px_s=(8,), V=(6,), q_rad=(6,),
+        qd_rad_s=(6,), speed_ratio=(), o_T_c=(4, 4), Z_m=(4,), Z_hat_m=(4,), step_wall_ms=()).items()}
+    stop = None
     k = 0
     for k in range(n):
         t0 = time.perf_counter()
-        t = k * dt
+        t = round(k * dt, 9)
         c_P = plate.corners_in_camera(inv_T(o_T_c))
         f = cam.project(c_P).reshape(8)
         Z = c_P[:, 2]
         rec["t_s"][k], rec["f_px"][k], rec["o_T_c"][k], rec["Z_m"][k], rec["q_rad"][k] = t, f, o_T_c, Z, q
         if not cam.in_view(f.reshape(4, 2)):
-            lost = True  # a real cell loses the features here: stop (the task's twist would be zero)
+            stop = "lost"  # a real cell loses the features here (the task's twist would be zero)
+        if stop is not None:  # lost now, or a joint reached its limit on the step before
             ts = task.lost(t, dt)
             rec["f_plan_px"][k], rec["f_ref_px"][k] = ts.f_plan_px, ts.f_ref_px
             rec["step_wall_ms"][k] = (time.perf_counter() - t0) * 1e3
@@ -129,21 +141,30 @@ def simulate(scn: Scenario, controller, plan: Plan, settings: SimSettings, robot
             Z_hat = _estimate_depths(scn, f)
         if settings.disturbance is not None:
             Z_hat = settings.disturbance.apply(Z_hat, t)
+        if not Z_hat.min() > 0:  # also catches NaN
+            raise ValueError(f"scenario {scn.name}, t = {t:g} s: the depth given to the controller, Z_hat = "
+                             f"{Z_hat} m, is not positive (depth {settings.depth!r}, disturbance "
+                             f"{settings.disturbance})")
         ts = task.step(f, Z_hat, t, dt)
         V = ts.V
         rec["f_plan_px"][k], rec["f_ref_px"][k], rec["e_px"][k] = ts.f_plan_px, ts.f_ref_px, ts.e_px
-        rec["Z_hat_m"][k], rec["V"][k] = Z_hat, V
+        rec["fdot_plan_px_s"][k], rec["Z_hat_m"][k], rec["V"][k] = ts.fdot_plan_px_s, Z_hat, V
         if use_robot:
             b_T_c = scn.b_T_o @ o_T_c
             qd, ratio = robot.scale_to_speed_limits(robot.joint_rates(q, V, b_T_c[:3, :3]))
-            q = np.clip(q + qd * dt, robot.q_min_rad, robot.q_max_rad)
+            q_next = q + qd * dt
+            if not robot.within_limits(q_next):
+                stop = "joint_limit"  # the arm stops at the limit; recorded as the next (last) row
+                q_next = np.clip(q_next, robot.q_min_rad, robot.q_max_rad)
+                qd = (q_next - q) / dt
+            q = q_next
             o_T_c = o_T_b @ robot.fk_camera(q)
             rec["qd_rad_s"][k], rec["speed_ratio"][k] = qd, ratio
         else:
             o_T_c = o_T_c @ se3_exp(V, dt)
         rec["step_wall_ms"][k] = (time.perf_counter() - t0) * 1e3
     m = k + 1
-    return SimLog(**{key: val[:m] for key, val in rec.items()}, fd_px=fd, lost=lost)
+    return SimLog(**{key: val[:m] for key, val in rec.items()}, fd_px=fd, stop_reason=stop)
 
 
 def make_controller(name: str, kp: float, ks: float, pdsmc: dict | None = None):

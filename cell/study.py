@@ -16,8 +16,8 @@ from pathlib import Path
 import numpy as np
 
 from .config import CONFIG_DIR, ConfigError, Section, load_yaml
-from .control import CONTROLLERS
-from .metrics import Metrics, compute_metrics
+from .control import CONTROLLERS, smc_gain_condition
+from .metrics import Metrics, compute_metrics, joint_margin_deg
 from .planning import TIME_SCALINGS, TRAJECTORIES, Plan, make_plan
 from .robot import Robot, robot_from_file
 from .scenario import Disturbance, Scenario, load_scenario
@@ -51,6 +51,7 @@ class Profile:
     kp_dt: float | None  # None: the scenario's Kp
     ks: float | None
     depth: str
+    fixed_depth_m: float = 0.5
     speed_use: float = 0.9
     fov_margin_px: float = 10.0
     max_duration_s: float = 10.0
@@ -74,10 +75,12 @@ def load_profile(name: str, path: Path | None = None) -> Profile:
         raise ConfigError(path, name, None, f"no such profile (known: {[k for k in data if k != 'pd_smc']})")
     s = Section(path, data[name], name)
     s.unknown_keys({"dt_s", "run_s", "plan_duration_s", "time_scaling", "feedforward", "gain", "depth",
-                    "auto_duration"})
+                    "fixed_depth_m", "auto_duration"})
     dur = s.raw("plan_duration_s")
     if dur == "auto":
         duration = None
+    elif isinstance(dur, bool) or not isinstance(dur, (int, float)):
+        raise s.error("plan_duration_s", dur, "expected a duration in s (> 0) or auto")
     else:
         duration = s.num("plan_duration_s", positive=True)
     gain = s.raw("gain")
@@ -97,6 +100,7 @@ def load_profile(name: str, path: Path | None = None) -> Profile:
         name=name, dt_s=s.num("dt_s", positive=True), run_s=s.num("run_s", positive=True),
         plan_duration_s=duration, time_scaling=s.str("time_scaling", choices=TIME_SCALINGS),
         feedforward=s.str("feedforward", choices=FEEDFORWARDS), kp_dt=kp_dt, ks=ks, depth=depth,
+        fixed_depth_m=s.num("fixed_depth_m", 0.5, positive=True),
         speed_use=a.num("speed_use", 0.9, positive=True, hi=1.0),
         fov_margin_px=a.num("fov_margin_px", 10.0, nonneg=True), max_duration_s=a.num("max_s", 10.0, positive=True),
     )
@@ -136,31 +140,52 @@ class CaseResult:
     scenario: Scenario
     plan: Plan
     settings: SimSettings
-    kp: float
-    ks: float
+    gains: dict  # the controller's gains as used: smc {kp, ks}, ibvs {lambda}, pd-smc {kp, kd, eta, phi}
     log: SimLog
     metrics: Metrics
     wall_s: float
 
     def gains_text(self) -> str:
+        g = self.gains
         if self.case.controller == "pd-smc":
-            g = load_pdsmc_gains()
-            return f"PD-SMC Kp {g.kp:g}, Kd {g.kd:g}, eta {g.eta:g}, phi {g.phi:g} (calibrated)"
+            return f"PD-SMC Kp {g['kp']:g}, Kd {g['kd']:g}, eta {g['eta']:g}, phi {g['phi']:g} (calibrated)"
         if self.case.controller == "ibvs":
-            return f"lambda {self.kp:g}"
-        return f"Kp {self.kp:g}, Ks {self.ks:g}"
+            return f"lambda {g['lambda']:g}"
+        return f"Kp {g['kp']:g}, Ks {g['ks']:g}"
+
+    def eq24(self) -> dict | None:
+        """Eq. 24 for this run (SMC only): Ks against what the run's own depth error asks for.
+
+        The bound stated is the run's: Z_hat / Z over every step (1 without a depth
+        error) and the largest |f_dot| fed forward; eta -> 0+ (the paper gives none).
+        """
+        if self.case.controller != "smc":
+            return None
+        log = self.log
+        ok = np.all(np.isfinite(log.Z_hat_m), axis=1)
+        if not ok.any():
+            return None
+        ratio = log.Z_hat_m[ok] / log.Z_m[ok]
+        fdot_max = float(np.max(np.abs(log.fdot_plan_px_s[ok])))
+        chk = smc_gain_condition(self.gains["ks"], 0.0, fdot_max, (float(ratio.min()), float(ratio.max())))
+        return {"ks": chk.ks, "ks_required": chk.ks_required, "depth_ratio": [float(ratio.min()), float(ratio.max())],
+                "fdot_max_px_s": fdot_max, "satisfied": chk.satisfied}
 
     def row(self) -> dict:
         """A Table 4 row: the case's keys, then its metrics."""
         c = self.case
         return {"test": c.test, "controller": c.controller, "trajectory": c.trajectory, "body": c.body,
                 "disturbance": c.disturbance, "profile": c.profile, **self.metrics.as_row(),
-                "plan_duration_s": self.plan.duration_s, "kp": self.kp, "ks": self.ks}
+                "plan_duration_s": self.plan.duration_s, "gains": dict(self.gains), "eq24": self.eq24()}
 
 
-def case_metrics(scn: Scenario, log: SimLog) -> Metrics:
+def case_metrics(scn: Scenario, log: SimLog, robot: Robot | None = None) -> Metrics:
+    margin = None
+    if robot is not None and np.any(np.isfinite(log.q_rad)):
+        margin = joint_margin_deg(log.q_rad, robot.q_min_rad, robot.q_max_rad)
     return compute_metrics(scn.camera, log.t_s, log.f_px, log.fd_px, log.o_T_c[:, :3, 3], scn.straight_mm,
-                           log.speed_ratio if np.any(np.isfinite(log.speed_ratio)) else None, log.lost)
+                           log.speed_ratio if np.any(np.isfinite(log.speed_ratio)) else None, log.stop_reason,
+                           margin, log.f_plan_px)
 
 
 def auto_duration(scn: Scenario, robot: Robot, profile: Profile, controller, trajectory: str,
@@ -183,10 +208,11 @@ def auto_duration(scn: Scenario, robot: Robot, profile: Profile, controller, tra
     T = round(float(np.ceil(T / dt - 1e-9) * dt), 9)
     dry = replace(settings, disturbance=None)
     while T <= profile.max_duration_s + 1e-9:
-        plan = make_plan(trajectory, scn.f0_px, scn.fd_px, T, scaling=profile.time_scaling)
+        plan = make_plan(trajectory, scn.f0_px, scn.fd_px, T, scaling=profile.time_scaling,
+                         bezier_handles=scn.bezier_handles)
         log = simulate(scn, controller, plan, replace(dry, run_s=T + 2 * dt), robot, q0_rad)
-        ok_speed = np.nanmax(log.speed_ratio) <= profile.speed_use
-        ok_view = not log.lost and np.min(scn.camera.border_distance_px(log.f_px.reshape(-1, 2))) >= profile.fov_margin_px
+        ok_speed = log.stop_reason is None and np.nanmax(log.speed_ratio) <= profile.speed_use
+        ok_view = log.stop_reason is None and np.min(scn.camera.border_distance_px(log.f_px.reshape(-1, 2))) >= profile.fov_margin_px
         if ok_speed and ok_view:
             return round(float(T), 9)
         T = round(T + dt, 9)
@@ -206,6 +232,8 @@ def run_case(case: Case, *, scenario: Scenario | None = None, robot: Robot | Non
         kp, ks = scn.gains_for(case.trajectory)
     else:
         kp, ks = prof.kp_dt / prof.dt_s, prof.ks
+    gains = (pdsmc.as_dict() if case.controller == "pd-smc" else {"lambda": kp} if case.controller == "ibvs"
+             else {"kp": kp, "ks": ks})
     dist = scn.disturbance
     if case.disturbance is not None:
         dist = Disturbance(kind=case.disturbance, **(
@@ -213,7 +241,7 @@ def run_case(case: Case, *, scenario: Scenario | None = None, robot: Robot | Non
     elif dist is not None:
         case = replace(case, disturbance=dist.kind)
     settings = SimSettings(dt_s=prof.dt_s, run_s=prof.run_s, body=case.body, depth=prof.depth,
-                           feedforward=prof.feedforward, disturbance=dist)
+                           fixed_depth_m=prof.fixed_depth_m, feedforward=prof.feedforward, disturbance=dist)
     controller = make_controller(case.controller, kp, ks, pdsmc.as_dict() if pdsmc else None)
     q0 = initial_joints(robot, scn.b_T_o @ scn.o_T_c0, scn.name) if case.body == "robot" else None
     t0 = time.perf_counter()
@@ -223,10 +251,12 @@ def run_case(case: Case, *, scenario: Scenario | None = None, robot: Robot | Non
             raise ValueError("the tuned profile chooses its plan duration from the robot's joint speed limits: "
                              "use --body robot")
         T = auto_duration(scn, robot, prof, controller, case.trajectory, settings, q0)
-    plan = make_plan(case.trajectory, scn.f0_px, scn.fd_px, T, scaling=prof.time_scaling)
+    plan = make_plan(case.trajectory, scn.f0_px, scn.fd_px, T, scaling=prof.time_scaling,
+                     bezier_handles=scn.bezier_handles)
     log = simulate(scn, controller, plan, settings, robot, q0)
     wall = time.perf_counter() - t0
-    return CaseResult(case, scn, plan, settings, kp, ks, log, case_metrics(scn, log), wall)
+    return CaseResult(case, scn, plan, settings, gains, log,
+                      case_metrics(scn, log, robot if case.body == "robot" else None), wall)
 
 
 def table4_cases() -> list[Case]:

@@ -44,20 +44,37 @@ def log_csv(res: CaseResult) -> str:
 
 
 def metrics_record(res: CaseResult) -> dict:
-    row = {k: res.row()[k] for k in TABLE4_KEYS}
+    """A table4 row (TABLE4_KEYS first), then steps, step_wall_ms and the run's other facts."""
+    full = res.row()
+    row = {k: full[k] for k in TABLE4_KEYS}
     row.update(steps=int(len(res.log.t_s)), step_wall_ms=float(np.median(res.log.step_wall_ms)),
-               plan_duration_s=res.plan.duration_s, kp=res.kp, ks=res.ks, final_error_px=res.metrics.final_error_px)
+               **{k: full[k] for k in ("stop_reason", "peak_tracking_px", "joint_margin_deg", "final_error_px",
+                                       "plan_duration_s", "gains", "eq24")})
     return jsonable(row)
+
+
+def _write(path: Path, data: bytes) -> None:
+    from .cli import fail
+
+    try:
+        atomic_write(path, data)
+    except OSError as exc:
+        fail(f"cannot write {path}: {exc}")
 
 
 def write_case_outputs(res: CaseResult, out: Path) -> list[Path]:
     """The log, the metrics and the paper's figures for one case, each file committed atomically."""
-    out.mkdir(parents=True, exist_ok=True)
+    from .cli import fail
+
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        fail(f"cannot create {out}: {exc}")
     log, scn = res.log, res.scenario
     size = (scn.camera.width_px, scn.camera.height_px)
     written = []
-    atomic_write(out / "log.csv", log_csv(res).encode())
-    atomic_write(out / "metrics.json", (json.dumps(metrics_record(res), indent=1) + "\n").encode())
+    _write(out / "log.csv", log_csv(res).encode())
+    _write(out / "metrics.json", (json.dumps(metrics_record(res), indent=1) + "\n").encode())
     written += [out / "log.csv", out / "metrics.json"]
     c = res.case
     label = f"{c.test}, {c.controller}, {c.trajectory}, {c.body} body, {c.profile} profile"
@@ -97,7 +114,13 @@ def simulate_cmd(
     json_path: Optional[Path] = typer.Option(None, "--json", help="Write the metrics (a table4 row + steps, "
                                                                   "step_wall_ms) here."),
 ) -> None:
-    """Simulate one case and print its Table 4 metrics."""
+    """Simulate one case and print its Table 4 metrics.
+
+    Exit codes: 0 the run converged (settled below 1 px, every feature kept in view);
+    1 it did not (the summary says why: never settled, a feature left the image, a
+    joint reached its limit); 2 bad input (the message names the file, the field and
+    the value).
+    """
     from .cli import fail
     from .scenario import load_scenario
 
@@ -116,11 +139,28 @@ def simulate_cmd(
     typer.echo(f"  settling (1e-4 normalized) {_fmt(m.settling_norm1e_4_s)} s")
     typer.echo(f"  distance travelled         {m.distance_mm:.0f} mm (straight line {m.straight_mm:.0f} mm)")
     typer.echo(f"  closest to image border    {m.min_border_px:.1f} px")
-    typer.echo(f"  peak joint speed           {_fmt(m.peak_joint_speed_ratio, 2)} of the limits")
+    typer.echo(f"  farthest from the plan     {m.peak_tracking_px:.1f} px (|f - f(t)|, 8-vector)")
+    if m.peak_joint_speed_ratio is None:
+        typer.echo("  peak joint speed           - (free body)")
+    else:
+        typer.echo(f"  peak joint speed           {m.peak_joint_speed_ratio:.2f} of the limits (demanded; "
+                   f"{'scaled down to 1.00' if m.peak_joint_speed_ratio > 1 else 'never scaled'})")
+        typer.echo(f"  closest to a joint limit   {m.joint_margin_deg:.1f} deg")
+    eq24 = res.eq24()
+    if eq24 is not None:
+        lo, hi = eq24["depth_ratio"]
+        typer.echo(f"  eq. 24                     Ks {eq24['ks']:g} px/s "
+                   f"{'satisfies' if eq24['satisfied'] else 'does not satisfy'} Ks > {eq24['ks_required']:.3g} px/s "
+                   f"(Z_hat/Z in [{lo:.3g}, {hi:.3g}], |f_dot| <= {eq24['fdot_max_px_s']:.3g} px/s)")
+    why = {"lost": "a feature left the image", "joint_limit": "a joint reached its position limit"}
+    if m.stop_reason is not None:
+        typer.echo(f"  stopped at t = {res.log.t_s[-1]:g} s: {why[m.stop_reason]}")
+    elif m.settling_1px_s is None:
+        typer.echo(f"  never settled below 1 px in {res.settings.run_s:g} s")
     typer.echo(f"  converged                  {_fmt(m.converged)} (final error {m.final_error_px:.3g} px)")
     typer.echo(f"  {len(res.log.t_s)} steps, {np.median(res.log.step_wall_ms) * 1000:.0f} us median per step")
     if json_path is not None:
-        atomic_write(json_path, (json.dumps(metrics_record(res), indent=1) + "\n").encode())
+        _write(json_path, (json.dumps(metrics_record(res), indent=1) + "\n").encode())
     if out is not None:
         write_case_outputs(res, out)
         typer.echo(f"  wrote {out}/ (log.csv, metrics.json, image_trajectory.png, velocity_errors.png, "
@@ -130,20 +170,32 @@ def simulate_cmd(
 
 
 def table4_cmd(
-    json_path: Optional[Path] = typer.Option(None, "--json", help="Write {\"rows\": [...]} here."),
+    json_path: Optional[Path] = typer.Option(None, "--json", help="Write {\"rows\": [...]} here: one row per case, "
+                                                                  "the keys of cell simulate --json."),
     out: Optional[Path] = typer.Option(None, help="Also write each case's log and figures under this folder."),
 ) -> None:
-    """Run every row of Table 4 (paper and tuned profiles) and print ours beside the paper's."""
+    """Run every row of Table 4 (paper and tuned profiles) and print ours beside the paper's.
+
+    Exit codes: 0 the table was computed (a row that does not converge is a result,
+    shown as NO); 2 bad input (config or output path).
+    """
     from rich.console import Console
     from rich.table import Table
+
+    from .cli import fail
 
     rows, results = [], []
     table = Table(title="Table 4 (robot body; settling at 1 px / 1e-4 normalized; paper's figures in brackets)")
     for col in ("test", "controller", "plan", "dist.", "profile", "T (s)", "settle 1px (s)", "settle 1e-4 (s)",
-                "distance (mm)", "straight (mm)", "border (px)", "joint speed", "conv."):
+                "distance (mm)", "straight (mm)", "border (px)", "off plan (px)", "joint speed", "conv."):
         table.add_column(col, justify="right" if col not in ("test", "controller", "plan", "dist.", "profile") else "left")
     for case in table4_cases():
-        res = run_case(case)
+        try:
+            res = run_case(case)
+        except ConfigError:
+            raise
+        except ValueError as exc:  # an unreachable pose, a bad depth: the config's, named in the message
+            fail(f"{case.test} ({case.controller}, {case.trajectory}, {case.profile}): {exc}")
         results.append(res)
         m, paper = res.metrics, paper_figures(case)
         p_settle = f" [{_fmt(paper[0])}]" if paper else ""
@@ -151,13 +203,14 @@ def table4_cmd(
         table.add_row(case.test, case.controller, case.trajectory, case.disturbance or "", case.profile,
                       f"{res.plan.duration_s:g}", _fmt(m.settling_1px_s) + p_settle, _fmt(m.settling_norm1e_4_s),
                       f"{m.distance_mm:.0f}" + p_dist, f"{m.straight_mm:.0f}", f"{m.min_border_px:.0f}",
-                      _fmt(m.peak_joint_speed_ratio, 2), _fmt(m.converged))
+                      f"{m.peak_tracking_px:.0f}", _fmt(m.peak_joint_speed_ratio, 2),
+                      _fmt(m.converged) + (f" ({m.stop_reason})" if m.stop_reason else ""))
         rows.append({k: v for k, v in metrics_record(res).items()})
     Console(width=200).print(table)
     typer.echo("Paper: PD-SMC on Test 4 lost the features at t = 0.3 s. Our PD-SMC gains are calibrated "
                "(cell calibrate-pdsmc); the disturbance rows are qualitative (NOTES.md).")
     if json_path is not None:
-        atomic_write(json_path, (json.dumps({"rows": rows}, indent=1) + "\n").encode())
+        _write(json_path, (json.dumps({"rows": rows}, indent=1) + "\n").encode())
     if out is not None:
         for res in results:
             c = res.case

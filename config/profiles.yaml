@@ -7,7 +7,8 @@ paper:
   time_scaling: linear      # eq. 13 as printed
   feedforward: analytic     # f_dot(t) of the plan
   gain: scenario            # Kp, Ks from the scenario file (the paper's per-test values)
-  depth: true               # Z of each point at the current pose
+  depth: true               # Z of each point at the current pose (or desired, estimated, fixed)
+  # fixed_depth_m: 0.5      # the depth used by `depth: fixed` (m; default 0.5)
 tuned:
   dt_s: 0.1
   run_s: 5.0
@@ -20,7 +21,7 @@ tuned:
     speed_use: 0.9          # plan so the joints need at most this fraction of their Table 1 limits
     fov_margin_px: 10.0     # every feature at least this far inside the image
     max_s: 10.0
-# PD-SMC baseline (NOTES.md form). Its gains are not in the paper: calibrated by
-# `cell calibrate-pdsmc` so that its undisturbed settling times come near the paper's
-# 12.3 / 14.7 / 10.8 s on Tests 1-3 (docs/simulation.md).
+# PD-SMC baseline (NOTES.md form). Its gains are not in the paper: the first row of
+# `cell calibrate-pdsmc` (undisturbed settling times nearest the paper's 12.3 / 14.7 / 10.8 s
+# on Tests 1-3; docs/simulation.md).
 pd_smc: {kp: 0.5, kd: 0.02, eta: 2.0, phi: 50.0}

@@ -91,6 +91,11 @@ def test_fk_known_poses():
     # Joint 1 at 90 deg turns the whole arm about the base z axis.
     T90 = ROBOT.fk(np.radians([90, 0, 0, 0, 0, 0]))
     assert np.allclose(T90[:3, 3], [0.0, 0.433, 0.791], atol=1e-12)
+    # Joint 2 at 90 deg lays the upper arm forward: the elbow 350 mm out at shoulder height,
+    # the forearm (42 mm offset, 351 mm to the wrist) now pointing down.
+    T2 = ROBOT.fk(np.radians([0, 90, 0, 0, 0, 0]))
+    assert np.allclose(T2[:3, 3], [0.350 + 0.042, 0.0, 0.399 - 0.351 - 0.082], atol=1e-12)
+    assert np.allclose(T2[:3, 2], [0, 0, -1], atol=1e-12)
     # Joint 5 at 90 deg points the flange straight down, 82 mm below the wrist centre.
     T5 = ROBOT.fk(np.radians([0, 0, 0, 0, 90, 0]))
     assert np.allclose(T5[:3, 3], [0.351, 0.0, 0.791 - 0.082], atol=1e-12)
@@ -206,6 +211,19 @@ def test_control_laws_are_their_equations():
     e2 = f2 - fr
     sigma = 0.5 * e2 + 0.2 * (e2 - e) / 0.1
     assert np.allclose(pd.twist(f2, fr, fdot, J, 0.1), -P @ (sigma + 2.0 * np.clip(sigma / 50.0, -1, 1)))
+
+
+@pytest.mark.parametrize("f", [
+    np.tile([600.0, 500.0], 4),  # four coincident features: J of rank 2
+    np.array([100, 500, 300, 500, 500, 500, 700, 500.0]),  # collinear (the plate seen edge-on): rank 5
+])
+def test_control_laws_at_a_singular_interaction_matrix_use_the_true_pseudo_inverse(f):
+    J = interaction_matrix_px(CAM, f, np.full(4, 0.5))
+    assert np.linalg.matrix_rank(J) < 6
+    r = np.linspace(-10, 10, 8)
+    V = IBVS(1.0).twist(f, f + r, np.zeros(8), J, 0.1)
+    assert np.allclose(V, -np.linalg.pinv(J) @ -r, atol=1e-12)  # the minimum-norm twist, bounded
+    assert np.all(np.isfinite(V)) and np.abs(V).max() < 1.0
 
 
 def test_eq24_gain_condition():

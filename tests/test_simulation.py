@@ -3,6 +3,7 @@
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -10,13 +11,13 @@ import pytest
 from cell.camera import load_camera
 from cell.config import ConfigError
 from cell.control import IBVS
-from cell.metrics import compute_metrics, min_border_px, path_length_mm, settling_time
+from cell.metrics import compute_metrics, joint_margin_deg, min_border_px, path_length_mm, settling_time
 from cell.planning import make_plan
 from cell.robot import robot_from_file
 from cell.scenario import Scenario, load_scenario
 from cell.sim import SimSettings, simulate
 from cell.geometry import pose_from_xyz_rpy
-from cell.study import run_case, table4_cases
+from cell.study import Case, case_metrics, run_case, table4_cases
 from cell.target import Plate
 
 CAM = load_camera("sim")
@@ -51,6 +52,30 @@ def test_compute_metrics_on_a_constructed_run():
     assert m.converged and m.peak_joint_speed_ratio == pytest.approx(0.7)
     # 1e-4 normalized is 0.08 px at f = 800 px: only the last sample is that close.
     assert m.settling_norm1e_4_s == pytest.approx(1.5)
+    assert m.stop_reason is None and m.joint_margin_deg is None
+
+
+def test_a_stopped_or_out_of_view_run_has_not_converged():
+    fd = np.array([712, 312, 712, 712, 312, 712, 312, 312], float)
+    t, pos = np.arange(3) * 0.1, np.zeros((3, 3))
+    f = np.stack([fd + 5, fd, fd])
+    for reason in ("lost", "joint_limit"):
+        m = compute_metrics(CAM, t, f, fd, pos, 0.0, stop_reason=reason)
+        assert not m.converged and m.stop_reason == reason
+        assert m.settling_1px_s is None and m.settling_norm1e_4_s is None  # cut short: never "stayed" below
+    out = f.copy()
+    out[0, 0] = -3.0  # corner 1 three pixels left of the image in the first sample
+    m = compute_metrics(CAM, t, out, fd, pos, 0.0)
+    assert m.settling_1px_s == pytest.approx(0.1) and m.min_border_px == pytest.approx(-3.0) and not m.converged
+    behind = f.copy()
+    behind[0, :2] = np.nan  # a corner behind the camera projects to NaN
+    assert compute_metrics(CAM, t, behind, fd, pos, 0.0).min_border_px == -np.inf
+
+
+def test_joint_margin_is_the_closest_approach_to_any_limit():
+    lo, hi = np.radians([-170, -100, -200, -270, -130, -360]), np.radians([170, 130, 70, 270, 130, 360])
+    q = np.radians([[0, 0, 0, 0, 0, 0], [10, 120, -20, 0, 0, 0], [0, 0, 0, 0, -128.5, 0]])
+    assert joint_margin_deg(q, lo, hi) == pytest.approx(1.5)  # joint 5 at -128.5 deg, limit -130
 
 
 # --- the free-flying camera against analytic cases --------------------------------------------
@@ -67,9 +92,10 @@ def test_free_body_pure_translation_gives_a_straight_camera_path():
     p = log.o_T_c[:, :3, 3]
     d = (p[-1] - p[0]) / np.linalg.norm(p[-1] - p[0])
     off_line = np.linalg.norm((p - p[0]) - np.outer((p - p[0]) @ d, d), axis=1)
-    # IBVS with the true depths drives a pure translation along a straight line (to the
-    # accuracy of holding the twist over dt); the camera never turns.
-    assert off_line.max() < 1e-3 * np.linalg.norm(p[-1] - p[0])
+    # With the plate parallel to the image plane and the true depths, the exact solution of
+    # J V = -lambda e is V = lambda (Z / Z*) (c* - c), no rotation: every held twist points at
+    # the goal, so the camera path is straight to rounding, not just to first order.
+    assert off_line.max() < 1e-9 * np.linalg.norm(p[-1] - p[0])
     assert np.allclose(log.o_T_c[:, :3, :3], np.eye(3), atol=1e-9)
     axial = _axial_scenario(0.8, 0.2)
     log = simulate(axial, IBVS(lam=0.9), make_plan("line", axial.f0_px, axial.fd_px, 1.0),
@@ -89,12 +115,90 @@ def test_proportional_law_with_the_true_interaction_matrix_decays_exponentially(
     assert e[-1] < 0.02 * e[0]
 
 
+def test_proportional_law_gives_exact_geometric_decay_for_a_sideways_translation():
+    """Plate parallel to the image, camera displaced sideways: x_i = (X_i - c_x) / Z is linear in c,
+    J V = -lambda e is solved exactly by v = lambda (c* - c), so e_k = e_0 (1 - lambda dt)^k to rounding."""
+    scn = _axial_scenario(0.3, 0.3)
+    scn = Scenario(**{**scn.__dict__, "o_T_c0": pose_from_xyz_rpy([0.04, -0.03, -0.3], [0, 0, 0])})
+    dt, lam = 0.1, 0.9
+    log = simulate(scn, IBVS(lam=lam), make_plan("line", scn.f0_px, scn.fd_px, 1.0),
+                   SimSettings(body="free", dt_s=dt, run_s=3.0))
+    e = log.f_px - log.fd_px
+    k = np.arange(len(e))[:, None]
+    assert np.allclose(e, e[0] * (1 - lam * dt) ** k, rtol=0, atol=1e-9 * np.abs(e[0]).max())
+    assert np.allclose(log.V[:, 2:], 0, atol=1e-12)  # no depth motion, no rotation
+
+
 def test_lost_features_stop_the_run():
     scn = load_scenario("test4")
     plan = make_plan("line", scn.f0_px, scn.fd_px, 4.0)
     log = simulate(scn, IBVS(lam=-0.5), plan, SimSettings(body="free", run_s=20.0))  # a law that drives away
     assert log.lost and len(log.t_s) < 201
     assert not CAM.in_view(log.f_px[-1].reshape(4, 2))
+
+
+ROBOT = robot_from_file()
+
+
+def test_robot_body_scales_the_whole_joint_rate_vector_into_the_speed_limits():
+    scn = load_scenario("test3")
+    log = simulate(scn, IBVS(lam=0.9), make_plan("line", scn.f0_px, scn.fd_px, 4.0), SimSettings(run_s=2.0), ROBOT)
+    used = np.abs(log.qd_rad_s[:-1]) / ROBOT.qd_max_rad_s
+    assert np.nanmax(log.speed_ratio) > 2.0  # classic IBVS asks for more than twice the limits here
+    assert np.nanmax(used) <= 1.0 + 1e-12
+    k = int(np.nanargmax(log.speed_ratio))
+    assert used[k].max() == pytest.approx(1.0)  # saturated steps run at the limit, not below it
+
+
+def test_a_joint_reaching_its_limit_stops_the_run():
+    from dataclasses import replace
+
+    scn = load_scenario("test1")
+    q0 = ROBOT.ik_camera_any(scn.b_T_o @ scn.o_T_c0)
+    plan = make_plan("line", scn.f0_px, scn.fd_px, 4.0)
+    free_run = simulate(scn, IBVS(lam=0.9), plan, SimSettings(run_s=4.0), ROBOT, q0)
+    moving = int(np.argmax(np.abs(free_run.q_rad[-1] - q0)))  # the joint that moves most
+    room = np.zeros(6)
+    room[moving] = 0.25 * abs(free_run.q_rad[-1, moving] - q0[moving])
+    tight = replace(ROBOT, q_min_rad=np.where(room > 0, q0 - room, ROBOT.q_min_rad),
+                    q_max_rad=np.where(room > 0, q0 + room, ROBOT.q_max_rad))
+    log = simulate(scn, IBVS(lam=0.9), plan, SimSettings(run_s=4.0), tight, q0)
+    assert log.stop_reason == "joint_limit" and len(log.t_s) < len(free_run.t_s)
+    assert min(abs(log.q_rad[-1, moving] - tight.q_min_rad[moving]),
+               abs(log.q_rad[-1, moving] - tight.q_max_rad[moving])) < 1e-12  # it stopped at the limit
+    assert tight.within_limits(log.q_rad[-1]) and np.all(np.isnan(log.V[-1]))  # no twist after the stop
+    m = case_metrics(scn, log, tight)
+    assert not m.converged and m.stop_reason == "joint_limit" and m.joint_margin_deg == pytest.approx(0, abs=1e-9)
+
+
+def test_depth_choices_and_the_disturbance_window():
+    scn = load_scenario("test3-disturbance")
+    plan = make_plan("line", scn.f0_px, scn.fd_px, 4.0)
+    from cell.control import SMC
+
+    log = simulate(scn, SMC(0.9, 0.01), plan, SimSettings(body="free", run_s=3.0, disturbance=scn.disturbance))
+    ratio = (log.Z_hat_m / log.Z_m)[:-1]
+    inside = (log.t_s[:-1] >= 1.0) & (log.t_s[:-1] < 2.0)
+    assert inside.sum() == 10
+    assert np.allclose(ratio[inside], 1.7) and np.allclose(ratio[~inside], 1.0)
+    est = simulate(scn, SMC(0.9, 0.01), plan, SimSettings(body="free", run_s=1.0, depth="estimated"))
+    assert np.allclose(est.Z_hat_m[:-1], est.Z_m[:-1], rtol=1e-6)  # PnP of exact corners: the true depths
+    zd = scn.plate.depths_m(np.linalg.inv(scn.o_T_cd))
+    des = simulate(scn, SMC(0.9, 0.01), plan, SimSettings(body="free", run_s=1.0, depth="desired"))
+    assert np.allclose(des.Z_hat_m[:-1], zd)
+    fix = simulate(scn, SMC(0.9, 0.01), plan, SimSettings(body="free", run_s=1.0, depth="fixed", fixed_depth_m=0.4))
+    assert np.allclose(fix.Z_hat_m[:-1], 0.4)
+
+
+def test_a_non_positive_depth_estimate_is_an_error_not_a_silent_nan():
+    from cell.control import SMC
+    from cell.scenario import Disturbance
+
+    scn = load_scenario("test1")
+    plan = make_plan("line", scn.f0_px, scn.fd_px, 4.0)
+    bad = Disturbance("absolute", -0.9, 1.0, 2.0)  # Z ~ 0.8 m - 0.9 m < 0
+    with pytest.raises(ValueError, match=r"t = 1 s.*not positive"):
+        simulate(scn, SMC(0.9, 0.01), plan, SimSettings(body="free", disturbance=bad))
 
 
 # --- the study's bars (issue 2) ------------------------------------------------------------------
@@ -147,6 +251,38 @@ def test_deadbeat_gain_has_no_margin_for_an_absolute_depth_error(table4):
     assert hit.distance_mm > 1.5 * calm.distance_mm or not hit.converged
 
 
+def test_eq24_is_checked_against_the_runs_own_depth_error(table4):
+    calm = table4[("test3", "smc", "line", None, "paper")].eq24()
+    assert calm["depth_ratio"] == pytest.approx([1.0, 1.0]) and calm["ks_required"] == 0.0 and calm["satisfied"]
+    hit = table4[("test3", "smc", "line", "relative", "paper")].eq24()
+    assert hit["depth_ratio"] == pytest.approx([1.0, 1.7])
+    # Ks > (eta + Delta_max |f_dot|) / (1 + Delta_min), eta -> 0: 0.7 times the largest planned rate.
+    assert hit["ks_required"] == pytest.approx(0.7 * hit["fdot_max_px_s"]) and not hit["satisfied"]
+    plan = table4[("test3", "smc", "line", "relative", "paper")].plan
+    assert hit["fdot_max_px_s"] == pytest.approx(np.abs(plan.fd_px - plan.f0_px).max() / 4.0)
+    assert table4[("test3", "pd-smc", "line", None, "paper")].eq24() is None
+
+
+def test_pd_smc_rows_report_the_gains_they_ran_with(table4):
+    from cell.study import load_pdsmc_gains
+
+    row = table4[("test1", "pd-smc", "line", None, "paper")].row()
+    assert row["gains"] == load_pdsmc_gains().as_dict()
+    assert table4[("test1", "smc", "line", None, "tuned")].row()["gains"] == {"kp": 10.0, "ks": 0.01}
+
+
+def test_calibration_grid_holds_the_shipped_gains_and_scores_them(table4):
+    from cell.calibrate import GRID, TESTS, calibrate
+    from cell.study import load_pdsmc_gains
+
+    g = load_pdsmc_gains()
+    assert all(getattr(g, k) in GRID[k] for k in GRID) and g.kd > 0 and g.eta > 0
+    (cost, gains, settle), = calibrate({k: (getattr(g, k),) for k in GRID})
+    assert gains == g and np.isfinite(cost)
+    for t in TESTS:  # the calibration runs the very cases of the table
+        assert settle[t] == table4[(t, "pd-smc", "line", None, "paper")].metrics.settling_1px_s
+
+
 # --- the command line ---------------------------------------------------------------------------------
 
 def run_cli(*args, **kw):
@@ -165,6 +301,36 @@ def test_cli_simulate_writes_metrics_log_and_figures(tmp_path):
         assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     header = (out / "log.csv").read_text().splitlines()[0].split(",")
     assert header[0] == "t_s" and "vx_m_s" in header and len((out / "log.csv").read_text().splitlines()) == m["steps"] + 1
+
+
+def test_cli_table4_json_has_one_row_per_case_with_the_issue_keys(tmp_path, table4):
+    js = tmp_path / "t4.json"
+    r = run_cli("table4", "--json", str(js))
+    assert r.returncode == 0, r.stderr
+    rows = json.loads(js.read_text())["rows"]
+    assert len(rows) == len(table4_cases())
+    for row, case in zip(rows, table4_cases()):
+        assert list(row)[:13] == ["test", "controller", "trajectory", "body", "disturbance", "profile",
+                                  "settling_1px_s", "settling_norm1e-4_s", "distance_mm", "straight_mm",
+                                  "min_border_px", "converged", "peak_joint_speed_ratio"]
+        assert (row["test"], row["controller"], row["trajectory"], row["profile"]) == (
+            case.test, case.controller, case.trajectory, case.profile)
+        assert row["disturbance"] in (None, "relative", "absolute")
+        m = table4[(case.test, case.controller, case.trajectory, case.disturbance, case.profile)].metrics
+        assert row["settling_1px_s"] == m.settling_1px_s and row["converged"] == m.converged  # same run, same figures
+    spline = next(r for r in rows if r["trajectory"] == "spline")
+    assert spline["settling_1px_s"] is None and spline["stop_reason"] == "lost" and not spline["converged"]
+
+
+def test_cli_a_run_that_loses_the_features_says_so_and_exits_1():
+    r = run_cli("simulate", "test3", "--trajectory", "spline")
+    assert r.returncode == 1
+    assert "stopped at t = 0.3 s: a feature left the image" in r.stdout and "converged                  NO" in r.stdout
+
+
+def test_cli_unwritable_output_is_bad_input(tmp_path):
+    r = run_cli("simulate", "test1", "--profile", "tuned", "--json", str(tmp_path / "no" / "such" / "dir.json"))
+    assert r.returncode == 2 and "cannot write" in r.stderr and "Traceback" not in r.stderr
 
 
 def test_cli_bad_scenario_file_names_file_field_and_value(tmp_path):
@@ -192,3 +358,59 @@ def test_scenario_with_explicit_poses(tmp_path):
     with pytest.raises(ConfigError, match="initial_px"):
         p.write_text("desired_pose: {xyz_m: [0, 0, -0.2], rpy_deg: [0, 0, 0]}\n")
         load_scenario(str(p))
+    p.write_text("initial_pose: {xyz_m: [0.0, 0.0, 0.6], rpy_deg: [0, 0, 0]}\n"  # behind the plate, looking away
+                 "desired_pose: {xyz_m: [0.0, 0.0, -0.2], rpy_deg: [0, 0, 0]}\n")
+    with pytest.raises(ConfigError, match=r"initial_pose.*not in the 1024x1024 image"):
+        load_scenario(str(p))
+
+
+def _scenario_file(tmp_path, **changes) -> str:
+    import yaml
+
+    data = yaml.safe_load(open(load_scenario("test3").source))
+    data.update(changes)
+    p = tmp_path / "s.yaml"
+    p.write_text(yaml.safe_dump(data))
+    return str(p)
+
+
+def test_scenario_validation_names_the_field(tmp_path):
+    # Corners of a 2:1 rectangle cannot be a 0.10 m square: PnP leaves a misfit, refused.
+    with pytest.raises(ConfigError, match=r"initial_px.*misfit of \d+\.\d+ px"):
+        load_scenario(_scenario_file(tmp_path, initial_px=[[612, 462], [612, 562], [412, 562], [412, 462]]))
+    with pytest.raises(ConfigError, match=r"disturbance.magnitude.*> -1"):
+        load_scenario(_scenario_file(tmp_path, disturbance={"kind": "relative", "magnitude": -1.0,
+                                                            "start_s": 1.0, "end_s": 2.0}))
+    with pytest.raises(ConfigError, match=r"disturbance.kind.*'sideways'"):
+        load_scenario(_scenario_file(tmp_path, disturbance={"kind": "sideways", "magnitude": 0.7,
+                                                            "start_s": 1.0, "end_s": 2.0}))
+    with pytest.raises(ConfigError, match=r"bezier_handles"):
+        load_scenario(_scenario_file(tmp_path, bezier_handles=[[0.3, 0.1]]))
+    with pytest.raises(ConfigError, match=r"trajectory_gains.zigzag"):
+        load_scenario(_scenario_file(tmp_path, trajectory_gains={"zigzag": {"kp": 1.0, "ks": 0.0}}))
+
+
+def test_bezier_handles_come_from_the_scenario(tmp_path):
+    from cell.planning import bezier_control_points
+
+    scn = load_scenario(_scenario_file(tmp_path, bezier_handles=[[0.25, -0.2], [0.75, 0.1]]))
+    assert scn.bezier_handles == ((0.25, -0.2), (0.75, 0.1))
+    res = run_case(Case("test3", "smc", "bezier"), scenario=scn)
+    assert np.allclose(res.plan.control_px, bezier_control_points(scn.f0_px, scn.fd_px, scn.bezier_handles))
+
+
+def test_profile_validation_names_file_field_and_value(tmp_path):
+    from cell.study import load_profile
+    import yaml
+
+    data = yaml.safe_load((Path(load_scenario("test1").source).parents[1] / "profiles.yaml").read_text())
+    for change, field in (({"kp_typo": 1}, "paper.kp_typo"), ({"plan_duration_s": "soon"}, "paper.plan_duration_s"),
+                          ({"depth": "guessed"}, "paper.depth"), ({"fixed_depth_m": -1}, "paper.fixed_depth_m"),
+                          ({"time_scaling": "cubic"}, "paper.time_scaling")):
+        bad = {**data, "paper": {**data["paper"], **change}}
+        p = tmp_path / "profiles.yaml"
+        p.write_text(yaml.safe_dump(bad))
+        with pytest.raises(ConfigError) as exc:
+            load_profile("paper", p)
+        assert str(p) in str(exc.value) and f"'{field}'" in str(exc.value)
+        assert repr(next(iter(change.values()))) in str(exc.value)
