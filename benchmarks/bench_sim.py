@@ -5,11 +5,20 @@ the same run, a textbook version of the same free-body step (np.linalg.pinv and
 scipy.linalg.expm, as a toolbox would write it) runs beside ours. Corke's Python
 IBVS was measured at about 0.66 ms per step on this machine class (NOTES.md; not
 re-measured here: the toolbox is not a dependency).
+
+The textbook step runs in a child process with single-threaded BLAS: scipy's expm
+hands even a 4x4 product to multi-threaded OpenBLAS, which on a busy 2-core
+machine waits milliseconds for its threads and would make any ratio meaningless.
+Our step does not reach threaded BLAS (checked: same time either way).
 """
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 from scipy.linalg import expm
@@ -57,10 +66,13 @@ def main() -> None:
         rob.append(np.median(simulate(scn, make_controller("smc", 0.9, 0.01), plan,
                                       SimSettings(body="robot", run_s=20.0), robot).step_wall_ms))
     ours_free = float(np.median(free))
-    textbook = textbook_free_step_ms(scn)
+    env = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
+    child = subprocess.run([sys.executable, str(Path(__file__).resolve()), "--textbook"], env=env,
+                           capture_output=True, text=True, check=True)
+    textbook = float(child.stdout.strip().splitlines()[-1])
     print(f"closed-loop step, free body:  {ours_free * 1000:7.1f} us median (bar: 100 us)")
     print(f"closed-loop step, robot body: {float(np.median(rob)) * 1000:7.1f} us median")
-    print(f"textbook free-body step (pinv + expm), same run: {textbook * 1000:7.1f} us "
+    print(f"textbook free-body step (pinv + expm, single-threaded BLAS): {textbook * 1000:7.1f} us "
           f"-> ours is {textbook / ours_free:.1f}x faster")
     print("reference, not measured here: Corke's Python IBVS about 660 us per step (NOTES.md)")
     t0 = time.perf_counter()
@@ -72,4 +84,7 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    if sys.argv[1:] == ["--textbook"]:
+        print(textbook_free_step_ms(load_scenario("test3")))
+    else:
+        main()
