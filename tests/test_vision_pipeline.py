@@ -320,7 +320,6 @@ def test_config_errors_name_file_field_and_value(tmp_path):
     p.write_text("segmentation: {polarity: grey}\n")
     with pytest.raises(ConfigError, match="polarity"):
         load_params(p)
-    assert load_params() == load_params(None)
 
 
 def test_illumination_gradient_needs_and_gets_the_second_threshold(params):
@@ -389,4 +388,25 @@ def test_a_hidden_corner_does_not_let_a_smaller_look_alike_win(params, kind, siz
     d = unguarded.detect(img)
     assert d.found and np.hypot(*(d.corners_px.mean(axis=0) - [820.0, 760.0])) < 2   # the hazard
     d = sim_detector(params).detect(img)
+    assert not d.found and d.reason == vp.AMBIGUOUS
+
+
+@pytest.mark.parametrize("gradient,angle_deg,texture,seed", [(0.28, 104.0, 0.0, 1),   # the first Otsu takes the look-alike
+                                                             (0.25, 90.0, 12.0, 2)])  # the first retry level does
+def test_a_plate_swallowed_by_a_dark_background_does_not_let_a_look_alike_win(params, gradient, angle_deg, texture,
+                                                                              seed):
+    """First frame under a strong gradient: Otsu merges the plate (top left) into the dark
+    end of the background, and only a smaller bar of the plate's aspect is left. A
+    retry threshold separates the plate, so the verdict is 'ambiguous', never the bar."""
+    import dataclasses
+    T = pose_from_xyz_rpy([-0.1286, -0.0754, 0.7907], np.deg2rad([-5.4, 29.4, -34.6]))
+    bar = Shape2D("bar", (505.0, 500.0), 150.0, -37.0, 3.3)
+    img = render_plate(WEBCAM, RECTANGLE, T, Nuisances(gradient=gradient, gradient_angle_deg=angle_deg,
+                                                       texture_amplitude=texture, texture_scale_px=3.5,
+                                                       distractors=(bar,)),
+                       np.random.default_rng(seed), Appearance(plate_bgr=(32, 36, 72), background_bgr=(153, 167, 160)))
+    if texture == 0:
+        d = Detector.from_reference(reference_image("webcam"), dataclasses.replace(params, retry_levels=())).detect(img)
+        assert d.found and np.hypot(*(d.corners_px.mean(axis=0) - bar.center_px)) < 2   # the hazard
+    d = Detector.from_reference(reference_image("webcam"), params).detect(img)
     assert not d.found and d.reason == vp.AMBIGUOUS

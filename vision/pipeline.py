@@ -796,15 +796,29 @@ class Detector:
             prev_a = self._prev_area * p.scale**2
         blob, reason = select_blob(blobs, self.reference.blob, p, prev_c, prev_a)
         times["match"] = (time.perf_counter() - t) * 1e3
-        if reason == NO_MATCH and p.retry_levels:
-            # Only when nothing matched: an ambiguous or cut-off verdict stands.
+        # Retry at other thresholds when nothing matched (an ambiguous or cut-off verdict
+        # stands), and in a first frame whose winner is smaller than a region reaching
+        # the border: background that swallowed the plate under an illumination
+        # gradient may have left a smaller look-alike to win. In a first frame every
+        # level is looked at, and a different plate at another level makes the match
+        # ambiguous; when tracking, the first verdict stands.
+        first = prev_c is None
+        suspect = first and blob is not None and any(b.touches_border and b.area > blob.area for b in blobs)
+        if p.retry_levels and (reason == NO_MATCH or suspect):
             for th in retry_thresholds(small, binary, otsu, p.retry_levels):
                 lap.t = time.perf_counter()
                 retry, _, _ = _blobs(small, p, pol, lap, th)
                 t = time.perf_counter()
-                blob, reason = select_blob(retry, self.reference.blob, p, prev_c, prev_a)
+                other, why = select_blob(retry, self.reference.blob, p, prev_c, prev_a)
                 times["match"] += (time.perf_counter() - t) * 1e3
-                if reason != NO_MATCH:
+                if reason == NO_MATCH:
+                    blob, reason = other, why
+                    if reason == NO_MATCH:
+                        continue
+                    if not first or blob is None:
+                        break
+                elif other is not None and math.dist(other.centroid, blob.centroid) > 0.5 * math.sqrt(blob.area):
+                    blob, reason = None, AMBIGUOUS
                     break
         if blob is None:
             return done(reason, None)
