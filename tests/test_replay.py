@@ -52,8 +52,10 @@ def test_altered_frames_are_reported_with_exit_1(fresh_run, tmp_path):
 
 def test_a_killed_run_replays(tmp_path):
     folder = killed_run(tmp_path)
+    r = read_run(folder)  # no stop document, every line whole
+    assert r.interrupted and not r.truncated_tail and len(r.events) >= 4
     res = replay(folder)
-    assert res.interrupted and res.iterations >= 4 and not res.differences
+    assert res.interrupted and res.iterations == len(r.events) and not res.differences
 
 
 def test_not_a_run_folder_exits_2(tmp_path, fresh_run):

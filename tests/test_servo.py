@@ -268,11 +268,6 @@ def killed_run(tmp_path):
     return folder
 
 
-def test_killed_run_is_readable(tmp_path):
-    r = read_run(killed_run(tmp_path))
-    assert r.interrupted and len(r.events) >= 4
-
-
 # --- the real cell's config ------------------------------------------------------------------
 
 def _real_cell(tmp_path, reference: np.ndarray) -> Path:
