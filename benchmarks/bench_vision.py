@@ -50,8 +50,13 @@ def skimage_detect(image_bgr: np.ndarray, det: Detector, p: vp.PipelineParams):
 
     grey = color.rgb2gray(image_bgr[:, :, ::-1])
     lap("grey")
-    small = transform.rescale(grey, p.scale, anti_aliasing=False, order=1) if p.scale != 1 else grey
-    small = transform.downscale_local_mean(grey, (round(1 / p.scale), round(1 / p.scale))) if p.scale < 1 else small
+    f = round(1 / p.scale)
+    if p.scale >= 1:
+        small = grey
+    elif abs(1 / p.scale - f) < 1e-9:   # an integer factor: block means, as INTER_AREA does
+        small = transform.downscale_local_mean(grey, (f, f))
+    else:
+        small = transform.rescale(grey, p.scale, anti_aliasing=True)
     lap("downscale")
     small = filters.gaussian(small, p.gaussian_sigma_px)
     lap("filter")
