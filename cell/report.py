@@ -26,6 +26,13 @@ from .runlog import Run, read_run
 
 FIG_W_PX, FIG_H_PX = plots.FIG_W_PX, plots.FIG_H_PX
 FIGURES = ("views", "image_trajectory", "camera_pose", "velocity_errors", "cartesian_path")
+CAPTIONS = {
+    "views": "initial and final frames with the detected corners (as Figure 16 c-f)",
+    "image_trajectory": "image trajectory of the corners, measured and planned (as Figures 17a, 18a)",
+    "camera_pose": "camera pose in the robot base frame (as Figures 17b, 18b)",
+    "velocity_errors": "camera velocity and feature errors (as Figures 17c, 18c)",
+    "cartesian_path": "camera path in Cartesian space (as Figures 17d, 18d)",
+}
 
 
 def _image_size(run: Run) -> tuple[int, int]:
@@ -121,7 +128,7 @@ def summary_rows(run: Run) -> list[tuple[str, str]]:
 def write_html(run: Run, out: Path, names: list[str]) -> Path:
     rows = "\n".join(f"<tr><th>{html.escape(k)}</th><td>{html.escape(v)}</td></tr>" for k, v in summary_rows(run))
     figs = "\n".join(f'<figure><img src="{n}.png" width="{FIG_W_PX}" height="{FIG_H_PX}" alt="{n}">'
-                     f"<figcaption>{n.replace('_', ' ')}</figcaption></figure>" for n in names)
+                     f"<figcaption>{html.escape(CAPTIONS[n])}</figcaption></figure>" for n in names)
     page = f"""<!doctype html>
 <html><head><meta charset="utf-8"><title>servo run {html.escape(run.path.name)}</title>
 <style>body{{font-family:sans-serif;margin:2em}} th{{text-align:left;padding-right:1em}}

@@ -8,7 +8,7 @@ import subprocess
 import cv2
 import pytest
 
-from cell.report import FIG_H_PX, FIG_W_PX, FIGURES, make_report
+from cell.report import CAPTIONS, FIG_H_PX, FIG_W_PX, FIGURES, make_report
 from cell.servo import load_cell_config, servo
 from test_servo import CELL, killed_run, quiet
 
@@ -17,6 +17,7 @@ def check_report(page):
     html = page.read_text()
     shown = set(re.findall(r'<img src="([^"]+)"', html))
     assert shown == {f"{n}.png" for n in FIGURES}
+    assert all(CAPTIONS[n] in html for n in FIGURES)  # each says which of the paper's figures it mirrors
     for name in shown:
         img = cv2.imread(str(page.parent / name))
         assert img is not None and img.shape == (FIG_H_PX, FIG_W_PX, 3), name
