@@ -18,7 +18,7 @@ from scipy.spatial.transform import Rotation
 from cell.camera import Camera, load_camera
 from cell.geometry import make_T, pose_from_xyz_rpy
 from cell.target import Plate
-from vision.render import Appearance, Nuisances, Shape2D, plate_polygon_px, render_plate
+from vision.render import DISTRACTOR_KINDS, Appearance, Nuisances, Shape2D, plate_polygon_px, render_plate
 
 SQUARE = Plate(0.10, 0.10)                 # Tests 1-4
 RECTANGLE = Plate(0.1375, 0.0373)          # Tests 5-6 (NOTES.md)
@@ -161,13 +161,14 @@ def make_scenes(n_per_camera: int = 80, n_negative_per_camera: int = 16, seed: i
                 T = random_pose(rng, cam, plate, DEPTH_M[cam_name], margin_px=40)
                 poly = plate_polygon_px(cam, plate, T)
                 scenes.append(Scene(f"{cam_name}-{i:03d}-occluded", cam_name, "occluded", bright, T,
-                                    occluded(rng, poly, ap), ap, s, False))
+                                    occluded(rng, cam, poly, ap), ap, s, False))
     return scenes
 
 
-def occluded(rng: np.random.Generator, poly: np.ndarray, ap: Appearance) -> Nuisances:
+def occluded(rng: np.random.Generator, camera: Camera, poly: np.ndarray, ap: Appearance) -> Nuisances:
     """A disc or square over one corner (a hand, a tool): background-coloured (the corner
-    vanishes) or plate-coloured (the blob grows a bump)."""
+    vanishes) or plate-coloured (the blob grows a bump); with 1-3 distractors elsewhere
+    (the hidden plate must not let a look-alike win)."""
     k = int(rng.integers(0, 4))
     sides = np.hypot(*(np.roll(poly, -1, axis=0) - poly).T)
     size = float(rng.uniform(0.35, 0.6) * sides.min())
@@ -175,7 +176,9 @@ def occluded(rng: np.random.Generator, poly: np.ndarray, ap: Appearance) -> Nuis
     colour = ap.background_bgr if rng.random() < 0.5 else ap.plate_bgr
     shape = Shape2D(str(rng.choice(["disc", "square"])), (float(centre[0]), float(centre[1])), size,
                     float(rng.uniform(0, 90)), 1.0, tuple(colour))
-    return Nuisances(noise_sigma=float(rng.uniform(0, 4)), distractors=(shape,))
+    kinds = list(rng.choice(list(DISTRACTOR_KINDS), size=int(rng.integers(1, 4)), replace=False))
+    others = place_shapes(rng, camera, poly, kinds, math.sqrt(abs(cv2.contourArea(poly.astype(np.float32)))))
+    return Nuisances(noise_sigma=float(rng.uniform(0, 4)), distractors=(shape,) + others)
 
 
 @lru_cache(maxsize=None)
