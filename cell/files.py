@@ -12,6 +12,8 @@ import numpy as np
 def jsonable(value: Any) -> Any:
     """numpy arrays and scalars -> plain lists and floats (repr round-trips floats exactly)."""
     if isinstance(value, np.ndarray):
+        if value.dtype.kind == "f" and not np.all(np.isfinite(value)):
+            return jsonable(value.tolist())  # NaN/inf inside an array become null too
         return value.tolist()
     if isinstance(value, (np.floating, np.integer, np.bool_)):
         return value.item()

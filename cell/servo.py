@@ -28,7 +28,8 @@ code  reason              meaning
 9     camera_error        the frame source failed
 10    control_error       the control step failed (a corner's ray misses the target plane)
 11    record_error        the run folder could not be written (disk full, removed)
-130   interrupted         Ctrl-C
+12    internal_error      a fault in this software (the stop document has the exception)
+130   interrupted         Ctrl-C or SIGTERM
 ====  ==================  ==================================================
 """
 
@@ -54,7 +55,7 @@ from .task import ServoTask
 EXIT_CODES = {
     "converged": 0, "bad_input": 2, "not_converged": 3, "features_lost": 4, "command_refused": 5,
     "controller_silent": 6, "stale_pose": 7, "link_error": 8, "camera_error": 9, "control_error": 10,
-    "record_error": 11, "interrupted": 130,
+    "record_error": 11, "internal_error": 12, "interrupted": 130,
 }
 DEFAULT_CONFIG = CONFIG_DIR / "cell.yaml"
 
@@ -404,7 +405,7 @@ class World:
 
 def _classify(exc: BaseException) -> str:
     """The stop reason of an exception from a link or a source."""
-    from .link import CommandRefused, LinkTimeout, StalePose
+    from .link import CommandRefused, LinkError, LinkTimeout, StalePose
     from vision.sources import FrameSourceError
 
     if isinstance(exc, KeyboardInterrupt):
@@ -417,9 +418,11 @@ def _classify(exc: BaseException) -> str:
         return "stale_pose"
     if isinstance(exc, FrameSourceError):
         return "camera_error"
+    if isinstance(exc, LinkError):
+        return "link_error"
     if isinstance(exc, OSError):  # the link turns its socket errors into LinkError
         return "record_error"
-    return "link_error"
+    return "internal_error"  # not the cable's fault: do not send the operator there
 
 
 def state_record(s) -> dict | None:
@@ -608,9 +611,9 @@ def run_servo(cfg: CellConfig, world: World, writer, on_iteration: Callable[[dic
 
 
 class _DeferredSigint:
-    """Ctrl-C during the loop sets a flag checked at safe points (before a grab and
-    before a send), so an iteration is never cut in half and its line is always
-    whole; a second Ctrl-C interrupts at once. Only the main thread gets signals."""
+    """Ctrl-C (or SIGTERM) during the loop sets a flag checked at safe points (before a
+    grab and before a send), so an iteration is never cut in half and its line is always
+    whole; a second one interrupts at once. Only the main thread gets signals."""
 
     def __init__(self):
         self.requested = False
@@ -626,14 +629,16 @@ class _DeferredSigint:
         import threading
 
         if threading.current_thread() is threading.main_thread():
-            self._previous = signal.signal(signal.SIGINT, self._handler)
+            self._previous = (signal.signal(signal.SIGINT, self._handler),
+                              signal.signal(signal.SIGTERM, self._handler))
         return self
 
     def __exit__(self, *exc):
         import signal
 
         if self._previous is not None:
-            signal.signal(signal.SIGINT, self._previous)
+            signal.signal(signal.SIGINT, self._previous[0])
+            signal.signal(signal.SIGTERM, self._previous[1])
             self._previous = None
 
 

@@ -77,3 +77,6 @@ def test_each_line_is_on_disk_when_append_returns(tmp_path):
 
 def test_jsonable_nested():
     assert jsonable({"a": (np.float32(0.5), [np.arange(2)]), 3: np.bool_(True)}) == {"a": [0.5, [[0, 1]]], "3": True}
+    # JSON has no NaN: inside arrays too, a missing value is null (json.dumps would write bare NaN)
+    assert json.dumps(jsonable({"f": np.array([[1.0, np.nan], [np.inf, 2.0]])}), allow_nan=False) == \
+        '{"f": [[1.0, null], [null, 2.0]]}'

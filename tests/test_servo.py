@@ -203,6 +203,16 @@ def test_stale_pose_stops_with_exit_7(tmp_path):
     assert not any(e.get("error") for e in r.events[:-1])
 
 
+def test_stop_reasons_point_at_the_right_culprit():
+    from cell.link import LinkError, LinkTimeout
+    from cell.servo import _classify
+
+    assert _classify(LinkError("connection reset")) == "link_error"
+    assert _classify(LinkTimeout(3, "no ack")) == "controller_silent"
+    assert _classify(ValueError("a bug of ours")) == "internal_error"  # not the cable
+    assert EXIT_CODES["internal_error"] == 12
+
+
 def test_refused_target_is_never_sent(tmp_path):
     cfg = replace(load_cell_config(), workspace_override={"z_min": 650.0})  # the plate is below this floor
     outcome, r = run(cfg, tmp_path)
@@ -238,9 +248,10 @@ def _start_and_wait(tmp_path, n_events):
     pytest.fail("the run did not start")
 
 
-def test_ctrl_c_stops_the_run_and_exits_130(tmp_path):
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["ctrl-c", "sigterm"])
+def test_ctrl_c_or_sigterm_stops_the_run_and_exits_130(tmp_path, sig):
     proc, folder = _start_and_wait(tmp_path, 3)
-    proc.send_signal(signal.SIGINT)
+    proc.send_signal(sig)
     out, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, out + err
     r = read_run(folder)
