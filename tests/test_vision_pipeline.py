@@ -410,3 +410,16 @@ def test_a_plate_swallowed_by_a_dark_background_does_not_let_a_look_alike_win(pa
         assert d.found and np.hypot(*(d.corners_px.mean(axis=0) - bar.center_px)) < 2   # the hazard
     d = Detector.from_reference(reference_image("webcam"), params).detect(img)
     assert not d.found and d.reason == vp.AMBIGUOUS
+
+
+def test_a_plate_cut_off_at_a_corner_of_the_image_does_not_let_a_look_alike_win(params):
+    """Two plate corners beyond the bottom right of the image: the visible part is a
+    cut plate (its short side along the right border included), larger than the bar
+    of the plate's aspect elsewhere, so the plate is not found and the bar is not taken."""
+    T = pose_from_xyz_rpy([0.2507, 0.1496, 0.7801], np.deg2rad([31.9, -5.9, 37.8]))
+    uv = RECTANGLE.features_px(WEBCAM, T).reshape(4, 2)
+    assert uv[0, 0] > 1024 and uv[1, 1] > 576
+    bar = Shape2D("bar", (886.0, 157.0), 143.0, 15.0, 3.3)
+    img = render_plate(WEBCAM, RECTANGLE, T, Nuisances(noise_sigma=5.0, distractors=(bar,)), np.random.default_rng(3))
+    d = Detector.from_reference(reference_image("webcam"), params).detect(img)
+    assert not d.found and d.reason == vp.AMBIGUOUS

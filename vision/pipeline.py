@@ -377,7 +377,9 @@ def is_cut_plate(b: Blob, p: PipelineParams) -> bool:
     if not b.touches_border or b.solidity < p.min_solidity:
         return False
     hull = cv2.convexHull(b.contour.reshape(-1, 1, 2))
-    approx = cv2.approxPolyDP(hull, 0.02 * cv2.arcLength(hull, True), True).reshape(-1, 2)
+    # The tolerance of fit_quad: a coarser one drops the short side a corner cut off
+    # by the border leaves, and the polygon then misses the area bar.
+    approx = cv2.approxPolyDP(hull, max(1.0, 0.01 * cv2.arcLength(hull, True)), True).reshape(-1, 2)
     if len(approx) > 7:
         return False
     # A plate corner must be visible inside the image: a region cut off by a straight
