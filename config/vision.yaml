@@ -46,10 +46,10 @@ match:
   # beyond the tolerances must not let a smaller look-alike win).
   near_match_widen: 2.0
   # ... and the convex-quadrilateral gates above with their shortfall from 1 widened
-  # by this factor (solidity and quad_fit >= 0.825): a plate with a corner hidden
-  # by a hand or a tool (solidity down to about 0.84) blocks a smaller look-alike;
+  # by this factor (solidity and quad_fit >= 0.80): a plate with a corner hidden
+  # by a hand or a tool (solidity down to about 0.82) blocks a smaller look-alike;
   # discs (quad_fit 0.64) and L shapes (solidity <= 0.78) do not.
-  near_match_shape_widen: 3.5
+  near_match_shape_widen: 4.0
 corners:
   # Harris (cv2.cornerHarris) in a window around each coarse corner of the matched blob.
   harris_window_px: 7

@@ -373,6 +373,7 @@ def test_a_look_alike_far_below_the_reference_size_is_not_the_plate(params):
 
 
 @pytest.mark.parametrize("kind,size_px,colour", [("disc", 70.0, Appearance().plate_bgr),      # a bump
+                                                  ("disc", 110.0, Appearance().plate_bgr),     # solidity 0.82
                                                   ("square", 90.0, Appearance().background_bgr)])  # a bite
 def test_a_hidden_corner_does_not_let_a_smaller_look_alike_win(params, kind, size_px, colour):
     """First frame: the plate with a corner hidden is no candidate, but it is larger than

@@ -69,7 +69,7 @@ class PipelineParams:
     tracking_max_cost: float = 1.5
     area_vs_reference: tuple[float, float] = (0.02, 25.0)
     near_match_widen: float = 2.0
-    near_match_shape_widen: float = 3.5
+    near_match_shape_widen: float = 4.0
     harris_window_px: int = 7
     harris_block_px: int = 3
     harris_ksize: int = 3
@@ -412,7 +412,7 @@ def select_blob(blobs: list[Blob], ref: Blob, p: PipelineParams,
             return None, AMBIGUOUS
         # A larger blob that nearly matches may be the plate in a view beyond the
         # tolerances, or with a corner hidden (a bump or a bite takes its solidity
-        # down to about 0.84): then a smaller look-alike must not win.
+        # down to about 0.82): then a smaller look-alike must not win.
         near = [b for b in blobs if b.area > cands[0][0].area and not b.touches_border
                 and matches_reference(b, ref, p, p.near_match_widen, p.near_match_shape_widen)]
         if near:
