@@ -408,20 +408,13 @@ def _classify(exc: BaseException) -> str:
     from .link import CommandRefused, LinkError, LinkTimeout, StalePose
     from vision.sources import FrameSourceError
 
-    if isinstance(exc, KeyboardInterrupt):
-        return "interrupted"
-    if isinstance(exc, CommandRefused):
-        return "command_refused"
-    if isinstance(exc, LinkTimeout):
-        return "controller_silent"
-    if isinstance(exc, StalePose):
-        return "stale_pose"
-    if isinstance(exc, FrameSourceError):
-        return "camera_error"
-    if isinstance(exc, LinkError):
-        return "link_error"
-    if isinstance(exc, OSError):  # the link turns its socket errors into LinkError
-        return "record_error"
+    # Most specific first: CommandRefused, LinkTimeout and StalePose are LinkErrors too; the
+    # link turns its socket errors into LinkError, so a bare OSError is the run folder's.
+    for kind, reason in ((KeyboardInterrupt, "interrupted"), (CommandRefused, "command_refused"),
+                         (LinkTimeout, "controller_silent"), (StalePose, "stale_pose"),
+                         (FrameSourceError, "camera_error"), (LinkError, "link_error"), (OSError, "record_error")):
+        if isinstance(exc, kind):
+            return reason
     return "internal_error"  # not the cable's fault: do not send the operator there
 
 
