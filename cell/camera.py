@@ -11,6 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -146,3 +147,13 @@ def load_camera(name: str, path: str | Path | None = None) -> Camera:
     if name not in data:
         raise ConfigError(path, name, None, f"no such camera (known: {sorted(data)})")
     return camera_from_section(Section(path, data[name], name), name)
+
+
+def camera_field(sec: Section, key: str = "camera", default: Any = ...) -> Camera:
+    """The camera a config names in ``key`` (a name in config/cameras.yaml); an unknown name is
+    an error on that field."""
+    name = sec.str(key, default)
+    try:
+        return load_camera(name)
+    except ConfigError as exc:
+        raise sec.error(key, name, str(exc)) from None

@@ -147,6 +147,16 @@ class Section:
             out.append(tuple(float(v) for v in row))
         return tuple(out)
 
+    def corners_px(self, key: str):
+        """Four image corners ``[[u, v], ...]`` (px) as a (4, 2) array; an error names the corner (``key[i]``)."""
+        import numpy as np
+
+        value = self.raw(key)
+        if not isinstance(value, list) or len(value) != 4:
+            raise self.error(key, value, "expected 4 corners [[u, v], ...] in px")
+        return np.array([Section(self.file, {"c": c}, f"{self._field(key)}[{i}]").vector("c", 2)
+                         for i, c in enumerate(value)])
+
     def pose(self, key: str, default: Any = ...):
         """A pose ``{xyz_m: [x, y, z], rpy_deg: [roll, pitch, yaw]}`` (fixed-axis x-y-z) as a 4x4 matrix."""
         import numpy as np

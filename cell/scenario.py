@@ -15,11 +15,11 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from .camera import Camera, load_camera
-from .config import CONFIG_DIR, ConfigError, Section, load_yaml, resolve_named
+from .camera import Camera, camera_field
+from .config import CONFIG_DIR, Section, load_yaml, resolve_named
 from .geometry import inv_T, make_T
 from .planning import DEFAULT_BEZIER_HANDLES, TRAJECTORIES
-from .target import Plate
+from .target import Plate, plate_from_section
 
 #: Largest RMS misfit (px) accepted between given pixel corners and the plate seen
 #: at the pose planar PnP recovers from them (Table 3's corners fit to < 0.5 px).
@@ -98,12 +98,9 @@ def default_placement() -> np.ndarray:
 
 
 def _corners(sec: Section, key: str, camera: Camera) -> np.ndarray:
-    value = sec.raw(key)
-    if not isinstance(value, list) or len(value) != 4:
-        raise sec.error(key, value, "expected 4 corners [[u, v], ...] in px")
-    uv = np.array([Section(sec.file, {"c": c}, f"{sec._field(key)}[{i}]").vector("c", 2) for i, c in enumerate(value)])
+    uv = sec.corners_px(key)
     if not camera.in_view(uv):
-        raise sec.error(key, value, f"corners must lie inside the {camera.width_px}x{camera.height_px} image")
+        raise sec.error(key, sec.raw(key), f"corners must lie inside the {camera.width_px}x{camera.height_px} image")
     return uv
 
 
@@ -113,13 +110,8 @@ def load_scenario(name_or_path: str) -> Scenario:
     sec = Section(path, load_yaml(path))
     sec.unknown_keys({"name", "camera", "plate", "initial_px", "desired_px", "initial_pose", "desired_pose",
                       "b_T_o", "gains", "trajectory_gains", "disturbance", "bezier_handles"})
-    try:
-        camera = load_camera(sec.str("camera", "sim"))
-    except ConfigError as exc:
-        raise sec.error("camera", sec.raw("camera", "sim"), str(exc)) from None
-    pl = sec.sub("plate", {})
-    pl.unknown_keys({"width_m", "height_m"})
-    plate = Plate(pl.num("width_m", 0.10, positive=True), pl.num("height_m", 0.10, positive=True))
+    camera = camera_field(sec, "camera", "sim")
+    plate = plate_from_section(sec.sub("plate", {}), default=Plate(0.10, 0.10))
 
     residual = 0.0
     poses = {}

@@ -44,12 +44,12 @@ from typing import Any, Callable
 
 import numpy as np
 
-from .camera import Camera, load_camera
+from .camera import Camera, camera_field
 from .config import CONFIG_DIR, ConfigError, Section, load_yaml
 from .geometry import inv_T, se3_exp
 from .planning import TIME_SCALINGS, TRAJECTORIES, make_plan
 from .robot import Robot, robot_from_file, with_camera
-from .target import Plate
+from .target import Plate, plate_from_section
 from .task import ServoTask
 
 EXIT_CODES = {
@@ -142,14 +142,6 @@ def _path(sec: Section, key: str, base: Path, default: Any = ...) -> Path | None
                                                     if folders else ""))
 
 
-def _corners(sec: Section, key: str) -> np.ndarray:
-    value = sec.raw(key)
-    if not isinstance(value, list) or len(value) != 4:
-        raise sec.error(key, value, "expected 4 corners [[u, v], ...] in px")
-    return np.array([Section(sec.file, {"c": c}, f"{sec._field(key)}[{i}]").vector("c", 2)
-                     for i, c in enumerate(value)])
-
-
 def load_experiment(name_or_path: str) -> Experiment:
     """A Table 6 experiment (``test5``, ``test6`` or a YAML path) from config/experiments/."""
     from .config import resolve_named
@@ -163,7 +155,7 @@ def load_experiment(name_or_path: str) -> Experiment:
     sec.unknown_keys({"name", "initial_joints_deg", "initial_px", "desired_px", "paper_iterations"})
     pi = sec.raw("paper_iterations", None)
     return Experiment(sec.str("name", path.stem), np.array(sec.vector("initial_joints_deg", 6)),
-                      _corners(sec, "initial_px"), _corners(sec, "desired_px"),
+                      sec.corners_px("initial_px"), sec.corners_px("desired_px"),
                       None if pi is None else sec.int("paper_iterations", lo=1))
 
 
@@ -229,16 +221,10 @@ def load_cell_config(path: str | Path | None = None, *, scenario: str | None = N
     world = sec.str("world", "simulated", choices=("simulated", "real"))
     irc5_path = _path(sec, "irc5", base, None if world == "simulated" else ...)
     link = load_link_config(irc5_path)
-    cam_name = sec.str("camera", "webcam")
-    try:
-        camera = load_camera(cam_name)
-    except ConfigError as exc:
-        raise sec.error("camera", cam_name, str(exc)) from None
+    camera = camera_field(sec, "camera", "webcam")
     robot = robot_from_file(_path(sec, "robot", base, "robot.yaml"))
     robot = with_camera(robot, sec.pose("flange_T_camera")) if sec.has("flange_T_camera") else robot
-    pl = sec.sub("plate")
-    pl.unknown_keys({"width_m", "height_m"})
-    plate = Plate(pl.num("width_m", positive=True), pl.num("height_m", positive=True))
+    plate = plate_from_section(sec.sub("plate"))
     ref = sec.sub("reference", {})
     ref.unknown_keys({"image", "features_px"})
     out = sec.sub("output", {})
@@ -246,7 +232,7 @@ def load_cell_config(path: str | Path | None = None, *, scenario: str | None = N
     common = dict(
         world=world, camera=camera, robot=robot, plate=plate, servo=_servo_settings(sec),
         reference_image=_path(ref, "image", base, None),
-        reference_px=_corners(ref, "features_px") if ref.has("features_px") else None,
+        reference_px=ref.corners_px("features_px") if ref.has("features_px") else None,
         vision_params=_path(sec, "vision", base, None), output_root=Path(out.str("root", "runs")),
         path=path, text=path.read_text(),
     )
@@ -280,7 +266,7 @@ def load_cell_config(path: str | Path | None = None, *, scenario: str | None = N
               "discard_frames": src.int("discard_frames", 2, lo=0, hi=30)}
     if (source["width_px"], source["height_px"]) != (camera.width_px, camera.height_px):
         raise src.error("width_px", [source["width_px"], source["height_px"]],
-                        f"must match the camera '{cam_name}' ({camera.width_px}x{camera.height_px})")
+                        f"must match the camera '{camera.name}' ({camera.width_px}x{camera.height_px})")
     if common["reference_image"] is None:
         raise ref.error("image", None, "the real cell needs a reference image (the desired view)")
     return CellConfig(**common, b_T_o=sec.pose("target_plane") if sec.has("target_plane") else None,

@@ -13,7 +13,7 @@ from functools import cached_property
 
 import numpy as np
 
-from .geometry import inv_T
+from .config import Section
 
 
 @dataclass(frozen=True)
@@ -43,5 +43,8 @@ class Plate:
         return self.corners_in_camera(c_T_o)[:, 2]
 
 
-def c_T_o_from(o_T_c: np.ndarray) -> np.ndarray:
-    return inv_T(o_T_c)
+def plate_from_section(sec: Section, default: Plate | None = None) -> Plate:
+    """``{width_m, height_m}`` as a Plate; without ``default`` both sizes are required."""
+    sec.unknown_keys({"width_m", "height_m"})
+    size = (...,) * 2 if default is None else (default.width_m, default.height_m)
+    return Plate(sec.num("width_m", size[0], positive=True), sec.num("height_m", size[1], positive=True))

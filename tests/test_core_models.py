@@ -251,3 +251,23 @@ def test_planar_pnp_recovers_the_table3_poses(name, xyz_mm, rpy_deg):
     assert np.allclose(rpy, rpy_deg, atol=0.1)
     assert s.pnp_residual_px < 0.5
     assert np.allclose(s.o_T_cd[:3, 3] * 1000, (0, 0, -250 if name == "test2" else -200), atol=1.0)
+
+
+def test_shared_config_readers_for_corners_plate_and_camera():
+    """Scenarios (Table 3) and experiments/cells (Table 6) read corners, the plate and the camera
+    through the same helpers, each error naming its field."""
+    from cell.camera import camera_field
+    from cell.config import ConfigError, Section
+    from cell.target import plate_from_section
+
+    sec = Section("x.yaml", {"initial_px": [[1, 2], [3, 4], [5, "a"], [7, 8]], "camera": "nope",
+                             "plate": {"width_m": 0.2}})
+    with pytest.raises(ConfigError, match=r"initial_px\[2\]"):
+        sec.corners_px("initial_px")
+    with pytest.raises(ConfigError, match="field 'camera' = 'nope'"):
+        camera_field(sec, "camera")
+    assert plate_from_section(sec.sub("plate"), default=Plate()) == Plate(0.2, 0.10)
+    with pytest.raises(ConfigError, match="plate.height_m"):
+        plate_from_section(sec.sub("plate"))
+    ok = Section("x.yaml", {"c": [[1, 2], [3, 4], [5, 6], [7, 8]]}).corners_px("c")
+    assert ok.shape == (4, 2) and ok[2, 1] == 6.0
