@@ -26,6 +26,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Callable, Iterator
 
 import numpy as np
+import typer
 
 from . import protocol as P
 from .geometry import pose_from_mm_quat, pose_to_mm_quat
@@ -544,10 +545,16 @@ def mock_cell(q0_deg=Q_TEST5_DEG, speedup: float = 1.0, faults: Faults = Faults(
 
 
 # --- the command -----------------------------------------------------------------------------
-def mock_irc5_cmd(port: int = 2121, speedup: float = 1.0, system: str = DEFAULT_SYSTEM,
-                  user: str = DEFAULT_USER, password: str = DEFAULT_PASSWORD,
-                  q0: str = ",".join(f"{v:g}" for v in Q_TEST5_DEG),
-                  config: str = "") -> None:
+def mock_irc5_cmd(
+    port: int = typer.Option(2121, help="FTP port on 127.0.0.1 (0: any free port, printed)."),
+    speedup: float = typer.Option(1.0, help="A move takes 1/K of the time its speed and the joint speed limits imply."),
+    system: str = typer.Option(DEFAULT_SYSTEM, help="System name: the FTP root serves /hd0a/SYSTEM/HOME."),
+    user: str = typer.Option(DEFAULT_USER, help="The only FTP account accepted."),
+    password: str = typer.Option(DEFAULT_PASSWORD, help="Its password (a mock's; never a real controller's)."),
+    q0: str = typer.Option(",".join(f"{v:g}" for v in Q_TEST5_DEG),
+                           help="Initial joint angles, 6 comma-separated deg (default: Test 5 of Table 6)."),
+    config: str = typer.Option("", help="The link file (default config/irc5.yaml): folder, polling, limits."),
+) -> None:
     """Run a mock IRC5 (FTP on 127.0.0.1 + the RAPID module's emulation) until Ctrl-C."""
     from .cli import fail
 

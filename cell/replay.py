@@ -16,6 +16,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+import typer
 
 from .camera import Camera
 from .runlog import Run, RunFolderError, read_run
@@ -145,10 +146,18 @@ def replay(run_dir: str | Path, *, corner_tol_px: float = CORNER_TOL_PX, twist_t
     return ReplayResult(n, tuple(diffs), max_c, max_v, run.interrupted)
 
 
-def replay_cmd(run_dir: Path, corner_tol_px: float = CORNER_TOL_PX, twist_tol: float = TWIST_TOL,
-               vision: Path | None = None) -> None:
-    """Run the vision pipeline and the controller again on a run folder's frames and poses; exit 1 on differences."""
-    import typer
+def replay_cmd(
+    run_dir: Path = typer.Argument(..., help="A run folder written by cell servo (interrupted runs too)."),
+    corner_tol_px: float = typer.Option(CORNER_TOL_PX, help="Largest corner difference (px) that is not reported."),
+    twist_tol: float = typer.Option(TWIST_TOL, help="Largest twist component difference (m/s, rad/s) that is "
+                                                    "not reported."),
+    vision: Path | None = typer.Option(None, help="Pipeline parameters to replay with (default: the run's own "
+                                                  "vision.yaml, else config/vision.yaml)."),
+) -> None:
+    """Run the vision pipeline and the controller again on a run folder's frames and poses; exit 1 on differences.
+
+    Exit codes: 0 no differences beyond the tolerances, 1 differences (each listed), 2 not a run folder.
+    """
 
     from .cli import fail
 

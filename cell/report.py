@@ -18,6 +18,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+import typer
 
 from . import plots
 from .files import atomic_write
@@ -155,9 +156,14 @@ def make_report(run_dir: str | Path, out_dir: str | Path | None = None) -> Path:
     return write_html(run, out, list(FIGURES))
 
 
-def report_cmd(run_dir: Path, out: Path | None = None) -> None:
-    """Figures (as the paper's Figures 16-18) and an HTML page for a run folder (default: RUN_DIR/report)."""
-    import typer
+def report_cmd(
+    run_dir: Path = typer.Argument(..., help="A run folder written by cell servo (interrupted runs too)."),
+    out: Path | None = typer.Option(None, help="Where the PNG figures and index.html go (default: RUN_DIR/report)."),
+) -> None:
+    """Figures (as the paper's Figures 16-18) and an HTML page for a run folder (default: RUN_DIR/report).
+
+    Exit codes: 0 written (the page's path is printed), 2 not a run folder.
+    """
 
     from .cli import fail
     from .runlog import RunFolderError

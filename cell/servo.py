@@ -43,6 +43,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
+import typer
 
 from .camera import Camera, camera_field
 from .config import CONFIG_DIR, ConfigError, Section, load_yaml
@@ -891,22 +892,22 @@ def servo(cfg: CellConfig, *, out_root: Path | None = None, console=None, world_
 
 
 def servo_cmd(
-    config: Path | None = None,
-    scenario: str | None = None,
-    out: Path | None = None,
-    plan: str | None = None,
-    max_iterations: int | None = None,
+    config: Path | None = typer.Option(None, help="The cell (config/cell.example.yaml shows the real one); "
+                                        "default: the built-in simulated cell, config/cell.yaml."),
+    scenario: str | None = typer.Option(None, help="The simulated cell's experiment (Table 6): test5, test6 "
+                                          "(config/experiments/) or a YAML path."),
+    out: Path | None = typer.Option(None, help="Folder under which the run folder is written (default: the "
+                                     "config's output.root, runs/)."),
+    plan: str | None = typer.Option(None, help="line, spline or bezier: replaces the config's image trajectory "
+                                      "(eqs. 13-16)."),
+    max_iterations: int | None = typer.Option(None, help="Replaces the config's limits.max_iterations."),
 ) -> None:
     """Servo to the reference view (the paper's Figure 1 loop); with no --config, the built-in simulated cell.
 
-    --scenario test5|test6 picks the simulated cell's experiment (Table 6); --plan
-    line|spline|bezier replaces the config's image trajectory (eqs. 13-16). Prints
-    the run folder. Exit codes: 0 converged, 2 bad input, 3 not converged (step limit
-    or timeout), 4 features lost, 5 command refused, 6 controller silent, 7 stale
-    pose, 8 link error, 9 camera error, 10 control error, 11 record error, 130 interrupted (Ctrl-C).
-    """
-    import typer
+    Prints each iteration, a summary and the run folder (docs/servo.md).
 
+    Exit codes: 0 converged, 2 bad input, 3 not converged (step limit or timeout), 4 features lost, 5 command refused, 6 controller silent, 7 stale pose, 8 link error, 9 camera error, 10 control error, 11 record error, 12 internal error, 130 interrupted (Ctrl-C or SIGTERM).
+    """
     from .cli import fail
     from .link import LinkError
     from vision.sources import FrameSourceError

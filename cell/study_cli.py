@@ -116,10 +116,7 @@ def simulate_cmd(
 ) -> None:
     """Simulate one case and print its Table 4 metrics.
 
-    Exit codes: 0 the run converged (settled below 1 px, every feature kept in view);
-    1 it did not (the summary says why: never settled, a feature left the image, a
-    joint reached its limit); 2 bad input (the message names the file, the field and
-    the value).
+    Exit codes: 0 the run converged (settled below 1 px, every feature kept in view); 1 it did not (the summary says why: never settled, a feature left the image, a joint reached its limit); 2 bad input (the message names the file, the field and the value).
     """
     from .cli import fail
     from .scenario import load_scenario
@@ -176,8 +173,7 @@ def table4_cmd(
 ) -> None:
     """Run every row of Table 4 (paper and tuned profiles) and print ours beside the paper's.
 
-    Exit codes: 0 the table was computed (a row that does not converge is a result,
-    shown as NO); 2 bad input (config or output path).
+    Exit codes: 0 the table was computed (a row that does not converge is a result, shown as NO); 2 bad input (config or output path).
     """
     from rich.console import Console
     from rich.table import Table

@@ -94,9 +94,7 @@ def detect_cmd(
 ) -> None:
     """Find the reference plate's four ordered corners in each image.
 
-    Exit 0 when the plate was found in every image, 1 when it was not in some (the
-    JSON says why), 2 on bad input (missing or unreadable file, bad config, no
-    plate in the reference image); on exit 2 nothing is written.
+    Exit 0 when the plate was found in every image, 1 when it was not in some (the JSON says why), 2 on bad input (missing or unreadable file, bad config, no plate in the reference image); on exit 2 nothing is written.
     """
     from cell.cli import fail
     from cell.config import ConfigError
