@@ -1,6 +1,6 @@
 """The run folder: what one servo run leaves on disk, and how to read it back.
 
-After Bluesky's event model (see ../shared/ARCHITECTURE.md): a run is a *start*
+After Bluesky's event model (see docs/architecture.md): a run is a *start*
 document (everything known before the first frame: the config it ran with, the
 reference features, the camera, the target plane, versions), then one *event* per
 iteration (one JSON line, flushed and fsync'ed before the next command is sent),
