@@ -101,8 +101,3 @@ def pose_from_mm_quat(p_mm, q_wxyz) -> np.ndarray:
     q = q / n
     R = Rotation.from_quat([q[1], q[2], q[3], q[0]]).as_matrix()
     return make_T(R, np.asarray(p_mm, dtype=float) / 1000.0)
-
-
-def rotation_angle(R: np.ndarray) -> float:
-    """Angle (rad) of a rotation matrix."""
-    return float(np.linalg.norm(Rotation.from_matrix(R).as_rotvec()))
