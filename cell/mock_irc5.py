@@ -44,7 +44,7 @@ _FTP_LOG.setLevel(logging.WARNING)
 DEFAULT_SYSTEM = "IRB1200_SIM"
 DEFAULT_USER = "ibvs"
 DEFAULT_PASSWORD = "mock-only"
-#: The paper's Test 5 start (section 5.2), deg.
+#: The paper's Test 5 start (section 5.2), deg: config/experiments/test5.yaml's initial_joints_deg (a test holds them equal).
 Q_TEST5_DEG = (0.0, 40.7, -64.5, 0.0, 108.5, -25.2)
 
 

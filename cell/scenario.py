@@ -1,4 +1,5 @@
-"""Servoing scenarios (Tables 3 and 6): where the camera starts and where it must end.
+"""Simulation scenarios (Table 3, config/scenarios/): where the camera starts and where it must end.
+(The servo cell's Table 6 experiments live in config/experiments/, read by cell.servo.load_experiment.)
 
 A scenario YAML gives either the pixel corners of the initial and desired views
 plus the plate's size (the camera poses are then recovered by planar PnP), or the

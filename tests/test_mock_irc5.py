@@ -432,3 +432,11 @@ def test_a_move_takes_the_time_its_speed_implies(speedup):
         link.move(T)
         took = time.perf_counter() - t0
         assert expected <= took < expected + 0.1
+
+
+def test_the_mocks_default_joints_are_test5s():
+    """The mock's default start (``cell mock-irc5 --q0``) is config/experiments/test5.yaml's, not a
+    second copy that can drift."""
+    from cell.servo import load_experiment
+
+    np.testing.assert_array_equal(Q_TEST5_DEG, load_experiment("test5").q0_deg)
