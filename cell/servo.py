@@ -349,14 +349,14 @@ def servo_step(k: int, f_px: np.ndarray, b_T_f: np.ndarray, *, task: ServoTask, 
 
 
 def settle_iteration(errors_px: list[float], threshold_px: float) -> int | None:
-    """The iteration from which the error stayed below the threshold to the end (None if it did not end so)."""
-    k = None
-    for i, e in enumerate(errors_px):
-        if e is not None and e < threshold_px:
-            k = i if k is None else k
-        else:
-            k = None
-    return k
+    """The iteration from which the error stayed below the threshold to the end (None if it did not end so):
+    Table 4's settling time (cell.metrics.settling_time) counted in iterations; a frame without an
+    error (None) is not settled."""
+    from .metrics import settling_time
+
+    e = np.array([np.nan if x is None else x for x in errors_px], float)
+    k = settling_time(np.arange(e.size), e, threshold_px) if e.size else None
+    return None if k is None else int(k)
 
 
 # --- the loop --------------------------------------------------------------------------------

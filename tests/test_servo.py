@@ -68,6 +68,8 @@ def test_depth_from_plane_equals_the_true_corner_depths():
 def test_settle_iteration():
     assert settle_iteration([9, 0.5, 2, 0.9, 0.2, 0.1], 1.0) == 3
     assert settle_iteration([9, 0.5, 2], 1.0) is None
+    assert settle_iteration([0.5, None, 0.2], 1.0) == 2 and settle_iteration([0.5, 0.2], 1.0) == 0
+    assert settle_iteration([], 1.0) is None
 
 
 def test_config_errors_name_file_field_and_value(tmp_path):
