@@ -48,6 +48,7 @@ import typer
 from .camera import Camera, camera_field
 from .config import CONFIG_DIR, ConfigError, Section, load_yaml
 from .geometry import inv_T, se3_exp
+from .metrics import min_border_px, settling_time
 from .planning import TIME_SCALINGS, TRAJECTORIES, make_plan
 from .robot import Robot, robot_from_file, with_camera
 from .target import Plate, plate_from_section
@@ -352,8 +353,6 @@ def settle_iteration(errors_px: list[float], threshold_px: float) -> int | None:
     """The iteration from which the error stayed below the threshold to the end (None if it did not end so):
     Table 4's settling time (cell.metrics.settling_time) counted in iterations; a frame without an
     error (None) is not settled."""
-    from .metrics import settling_time
-
     e = np.array([np.nan if x is None else x for x in errors_px], float)
     k = settling_time(np.arange(e.size), e, threshold_px) if e.size else None
     return None if k is None else int(k)
@@ -531,7 +530,7 @@ def run_servo(cfg: CellConfig, world: World, writer, on_iteration: Callable[[dic
             finish(ev)
             raise _Stop("features_lost", f"frame {k}: plate not found ({det.reason})")
         f = np.asarray(det.corners_px, float).reshape(8)
-        ev["min_border_px"] = float(np.min(cfg.camera.border_distance_px(f.reshape(4, 2))))
+        ev["min_border_px"] = min_border_px(cfg.camera, f)  # Table 4's measure, per frame
         if task is None:  # planned once, from the first detection (section 3)
             task = task_for(s, cfg.camera, f, world.fd_px)
         t0 = clock()
