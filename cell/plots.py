@@ -6,6 +6,7 @@ Every figure is FIG_W_PX x FIG_H_PX.
 
 from __future__ import annotations
 
+import io
 from pathlib import Path
 
 import matplotlib
@@ -13,6 +14,8 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+
+from .files import atomic_write  # noqa: E402
 
 FIG_W_PX, FIG_H_PX, DPI = 960, 600, 100
 COLORS = ("tab:red", "tab:green", "tab:blue", "tab:orange")
@@ -23,9 +26,14 @@ def figure(nrows: int = 1, ncols: int = 1, **kw):
 
 
 def save(fig, path: Path) -> None:
-    # No bbox_inches="tight": every figure keeps exactly FIG_W_PX x FIG_H_PX.
-    fig.savefig(path, dpi=DPI)
-    plt.close(fig)
+    """Write the figure as PNG, committed whole (files.atomic_write), and close it."""
+    buf = io.BytesIO()
+    try:
+        # No bbox_inches="tight": every figure keeps exactly FIG_W_PX x FIG_H_PX.
+        fig.savefig(buf, dpi=DPI, format="png")
+    finally:
+        plt.close(fig)
+    atomic_write(Path(path), buf.getvalue())
 
 
 def image_trajectory(path: Path, f_px: np.ndarray, f_plan_px: np.ndarray | None, fd_px: np.ndarray,

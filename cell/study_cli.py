@@ -5,7 +5,6 @@ from __future__ import annotations
 import csv
 import io
 import json
-import tempfile
 from pathlib import Path
 from typing import Optional
 
@@ -78,19 +77,20 @@ def write_case_outputs(res: CaseResult, out: Path) -> list[Path]:
     written += [out / "log.csv", out / "metrics.json"]
     c = res.case
     label = f"{c.test}, {c.controller}, {c.trajectory}, {c.body} body, {c.profile} profile"
-    with tempfile.TemporaryDirectory(dir=out) as tmp:
-        figs = {
-            "image_trajectory.png": lambda p: plots.image_trajectory(p, log.f_px, log.f_plan_px, log.fd_px, size,
-                                                                     title=f"image trajectory ({label})"),
-            "velocity_errors.png": lambda p: plots.velocity_errors(p, log.t_s, log.V, log.f_px - log.fd_px,
-                                                                   title=f"camera velocity and feature errors ({label})"),
-            "cartesian_path.png": lambda p: plots.cartesian_path(p, log.o_T_c[:, :3, 3] * 1000.0,
-                                                                 title=f"camera path, plate frame ({label})"),
-        }
-        for name, draw in figs.items():
-            draw(Path(tmp) / name)
-            (Path(tmp) / name).replace(out / name)
-            written.append(out / name)
+    figs = {  # each PNG committed whole by plots.save
+        "image_trajectory.png": lambda p: plots.image_trajectory(p, log.f_px, log.f_plan_px, log.fd_px, size,
+                                                                 title=f"image trajectory ({label})"),
+        "velocity_errors.png": lambda p: plots.velocity_errors(p, log.t_s, log.V, log.f_px - log.fd_px,
+                                                               title=f"camera velocity and feature errors ({label})"),
+        "cartesian_path.png": lambda p: plots.cartesian_path(p, log.o_T_c[:, :3, 3] * 1000.0,
+                                                             title=f"camera path, plate frame ({label})"),
+    }
+    for name, draw in figs.items():
+        try:
+            draw(out / name)
+        except OSError as exc:
+            fail(f"cannot write {out / name}: {exc}")
+        written.append(out / name)
     return written
 
 

@@ -50,3 +50,31 @@ def test_report_of_a_run_that_never_saw_the_plate(tmp_path):
     _, path = servo(replace(load_cell_config(), remove_plate_at_frame=0), out_root=tmp_path, console=quiet())
     html = check_report(make_report(path))
     assert "features_lost (exit code 4)" in html
+
+
+def test_a_figure_is_committed_whole_and_a_failed_draw_keeps_the_old_one(tmp_path, monkeypatch):
+    """plots.save writes through files.atomic_write: the PNG appears complete under its name, no
+    temporary is left, and a figure that fails to render leaves the previous file as it was."""
+    import numpy as np
+
+    from cell import plots
+
+    path = tmp_path / "cartesian_path.png"
+    plots.cartesian_path(path, np.array([[0.0, 0, 0], [10, 20, 30]]))
+    img = cv2.imread(str(path))
+    assert img is not None and img.shape == (FIG_H_PX, FIG_W_PX, 3)
+    assert [p.name for p in tmp_path.iterdir()] == [path.name]
+    before = path.read_bytes()
+
+    def broken(self, fname, **_k):  # writes half a file, then fails (a full disk, a renderer error)
+        if hasattr(fname, "write"):
+            fname.write(b"half")
+        else:
+            with open(fname, "wb") as fh:
+                fh.write(b"half")
+        raise RuntimeError("renderer failed")
+
+    monkeypatch.setattr("matplotlib.figure.Figure.savefig", broken)
+    with pytest.raises(RuntimeError):
+        plots.cartesian_path(path, np.array([[0.0, 0, 0], [1, 2, 3]]))
+    assert path.read_bytes() == before and [p.name for p in tmp_path.iterdir()] == [path.name]
