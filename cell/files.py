@@ -26,6 +26,17 @@ def jsonable(value: Any) -> Any:
     return value
 
 
+def encode_png(image: np.ndarray) -> bytes:
+    """An image (BGR or grey uint8) as PNG bytes, for atomic_write / fsync_write."""
+    import cv2
+
+    # Level 1: lossless like any PNG, several times faster to write than the default.
+    ok, buf = cv2.imencode(".png", image, [cv2.IMWRITE_PNG_COMPRESSION, 1])
+    if not ok:  # pragma: no cover - cv2 fails only on malformed arrays
+        raise ValueError("could not encode the image as PNG")
+    return buf.tobytes()
+
+
 def fsync_write(path: Path, data: bytes) -> None:
     with open(path, "wb") as fh:
         fh.write(data)

@@ -34,7 +34,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from .files import atomic_write, fsync_dir, fsync_write, jsonable  # noqa: F401 (re-exported)
+from .files import atomic_write, encode_png, fsync_dir, fsync_write, jsonable  # noqa: F401 (re-exported)
 
 FORMAT = "cell-run/1"
 START, EVENTS, STOP, CONFIG, REFERENCE, FRAMES = (
@@ -43,14 +43,6 @@ START, EVENTS, STOP, CONFIG, REFERENCE, FRAMES = (
 
 class RunFolderError(ValueError):
     """A run folder is missing, not a run folder, or corrupt before its last line."""
-
-
-def encode_png(image: np.ndarray) -> bytes:
-    # Level 1: lossless like any PNG, several times faster to write than the default.
-    ok, buf = cv2.imencode(".png", image, [cv2.IMWRITE_PNG_COMPRESSION, 1])
-    if not ok:  # pragma: no cover - cv2 fails only on malformed arrays
-        raise ValueError("could not encode the frame as PNG")
-    return buf.tobytes()
 
 
 def versions() -> dict:

@@ -17,7 +17,7 @@ import cv2
 import numpy as np
 import typer
 
-from cell.files import atomic_write
+from cell.files import atomic_write, encode_png
 
 from .pipeline import Detection, Detector, ReferenceImageError, load_params
 from .sources import IMAGE_EXTENSIONS
@@ -129,7 +129,7 @@ def detect_cmd(
         results[key] = detection_json(d)
         if annotate_dir is not None:
             out = annotate_dir / (Path(key.replace(os.sep, "_")).stem + ".png")
-            cv2.imwrite(str(out), annotate(image, d))
+            atomic_write(out, encode_png(annotate(image, d)))  # cv2.imwrite fails silently
             written.append(out)
         what = "found" if d.found else f"not found ({d.reason})"
         typer.echo(f"{key}: {what}, {d.ms:.2f} ms")
