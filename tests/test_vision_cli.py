@@ -97,3 +97,12 @@ def test_track_keeps_the_correspondence_across_consecutive_frames(tmp_path):
         first_corner[flag] = np.array(json.loads(out.read_text())["frame_003.png"]["corners"])[0]
     assert np.hypot(*(first_corner["--track"] - truth[0])) < 0.5      # the physical corner 1
     assert np.hypot(*(first_corner[None] - truth[2])) < 0.5           # the first-frame rule: 180 deg flip
+
+
+def test_an_annotation_that_cannot_be_written_is_exit_2_and_leaves_nothing(tmp_path):
+    folder, ref, chosen = scenes_on_disk(tmp_path, n=2)
+    out, ann = tmp_path / "o.json", tmp_path / "ann"
+    (ann / f"{chosen[1][0].name}.png").mkdir(parents=True)  # the second copy's name is taken by a folder
+    res = runner.invoke(app, ["detect", str(folder), "--reference", str(ref), "--json", str(out), "--annotate", str(ann)])
+    assert res.exit_code == 2 and "--annotate: cannot write" in res.output, res.output
+    assert not out.exists() and [p.name for p in ann.iterdir()] == [f"{chosen[1][0].name}.png"]

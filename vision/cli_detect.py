@@ -113,15 +113,22 @@ def detect_cmd(
         fail(f"--reference {exc}")
     results: dict[str, dict] = {}
     written: list[Path] = []
+
+    def give_up(message: str) -> None:  # exit 2 leaves nothing written
+        for w in written:
+            w.unlink(missing_ok=True)
+        fail(message)
+
     if annotate_dir is not None:
-        annotate_dir.mkdir(parents=True, exist_ok=True)
+        try:
+            annotate_dir.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            fail(f"--annotate {annotate_dir}: {exc}")
     n_found = 0
     for key, path in zip(result_keys(files), files):
         image = cv2.imread(str(path), cv2.IMREAD_COLOR)
         if image is None:
-            for w in written:
-                w.unlink(missing_ok=True)
-            fail(f"{path}: cannot read the image")
+            give_up(f"{path}: cannot read the image")
         if not track:
             detector.reset()
         d = detector.detect(image)
@@ -129,7 +136,10 @@ def detect_cmd(
         results[key] = detection_json(d)
         if annotate_dir is not None:
             out = annotate_dir / (Path(key.replace(os.sep, "_")).stem + ".png")
-            atomic_write(out, encode_png(annotate(image, d)))  # cv2.imwrite fails silently
+            try:
+                atomic_write(out, encode_png(annotate(image, d)))  # cv2.imwrite would fail silently
+            except OSError as exc:
+                give_up(f"--annotate: cannot write {out}: {exc}")
             written.append(out)
         what = "found" if d.found else f"not found ({d.reason})"
         typer.echo(f"{key}: {what}, {d.ms:.2f} ms")
