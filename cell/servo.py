@@ -834,9 +834,7 @@ def start_document(cfg: CellConfig, world: World) -> dict:
 
     return {
         **world.meta, "config_file": str(cfg.path),
-        "camera": {k: getattr(cfg.camera, k) for k in ("fx_px", "fy_px", "u0_px", "v0_px", "width_px", "height_px",
-                                                      "name")},
-        "plate": {"width_m": cfg.plate.width_m, "height_m": cfg.plate.height_m},
+        "camera": asdict(cfg.camera), "plate": asdict(cfg.plate),  # replay rebuilds Camera(**camera)
         "f_T_c": cfg.robot.f_T_c, "b_T_o": world.b_T_o, "fd_px": world.fd_px,
         "reference_source": "config" if cfg.reference_px is not None else "image",
         "servo": asdict(cfg.servo), "exit_codes": EXIT_CODES,
