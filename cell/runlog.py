@@ -14,6 +14,7 @@ Layout::
     RUN_DIR/
       start.json        start document
       config.yaml       the configuration text the run was started with
+      vision.yaml       the vision parameters' text (cell replay reuses it)
       reference.png     the reference image (when the reference came from one)
       frames/000000.png the frames, one per iteration, lossless
       events.jsonl      one line per iteration
