@@ -29,25 +29,23 @@ def main() -> None:  # pragma: no cover - console entry point wrapper
         sys.exit(2)
 
 
-# Commands are registered below, one import per module, so that the CLI stays a table of contents.
+# Commands are registered below, one import per module, so that the CLI stays a table of contents
+# (in the README's order: the operator's run, the researcher's tools, vision, the mock).
 from .servo import servo_cmd  # noqa: E402
 app.command("servo")(servo_cmd)
 from .replay import replay_cmd  # noqa: E402
 app.command("replay")(replay_cmd)
 from .report import report_cmd  # noqa: E402
 app.command("report")(report_cmd)
-from .mock_irc5 import mock_irc5_cmd  # noqa: E402
-
-app.command("mock-irc5")(mock_irc5_cmd)
-from vision.cli_detect import detect_cmd  # noqa: E402
-app.command("detect")(detect_cmd)
-from .calibrate import calibrate_pdsmc_cmd  # noqa: E402
-
-app.command("calibrate-pdsmc")(calibrate_pdsmc_cmd)
 from .study_cli import simulate_cmd, table4_cmd  # noqa: E402
-
 app.command("simulate")(simulate_cmd)
 app.command("table4")(table4_cmd)
+from .calibrate import calibrate_pdsmc_cmd  # noqa: E402
+app.command("calibrate-pdsmc")(calibrate_pdsmc_cmd)
+from vision.cli_detect import detect_cmd  # noqa: E402
+app.command("detect")(detect_cmd)
+from .mock_irc5 import mock_irc5_cmd  # noqa: E402
+app.command("mock-irc5")(mock_irc5_cmd)
 
 if __name__ == "__main__":
     main()
