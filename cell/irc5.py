@@ -176,7 +176,7 @@ class IRC5Link:
         self._seen_at = 0.0
         self._main.io(lambda ftp: None)     # connect now: errors name login, folder, host
         try:
-            first = self._fetch(self._main, time.monotonic() + self.cfg.timeouts.stale_after_s, "first state")
+            first = self._fetch(self._main, time.monotonic() + self.cfg.timeouts.stale_after_s)
         except _Expired as exc:
             self._main.close()
             raise LinkError(f"no readable state.txt in {self._main.home}/{self.cfg.folder}: {exc}") from None
@@ -184,7 +184,8 @@ class IRC5Link:
         self._note(first)
 
     # --- state ------------------------------------------------------------------------
-    def _fetch(self, session: _Session, deadline: float, what: str, accept=lambda st: True) -> P.State:
+    def _fetch(self, session: _Session, deadline: float, accept=lambda st: True) -> P.State:
+        """The first state.txt that ``accept`` takes; _Expired(the last problem seen) after ``deadline``."""
         problem = "no state.txt"
         while True:
             data = session.retr(P.STATE_FILE)
@@ -214,8 +215,7 @@ class IRC5Link:
         stale = self.cfg.timeouts.stale_after_s
         with self._lock:
             try:
-                st = self._fetch(self._main, time.monotonic() + stale, "state",
-                                 accept=lambda s: self._note(s))
+                st = self._fetch(self._main, time.monotonic() + stale, accept=lambda s: self._note(s))
             except _Expired as exc:
                 raise StalePose(f"state.txt not refreshed within {stale:g} s (controller clock stuck at "
                                 f"{self._seen_t} s; {exc})") from None
@@ -245,7 +245,7 @@ class IRC5Link:
             try:
                 # A stop that overtook this command answers with its own, newer seq: the
                 # command was stopped too, and waiting for its own seq would only time out.
-                st = self._fetch(session, time.monotonic() + wait_s, f"ack of seq {seq}",
+                st = self._fetch(session, time.monotonic() + wait_s,
                                  accept=lambda s: (s.seq == seq and s.status != P.Status.READY)
                                  or (s.seq > seq and s.status == P.Status.STOPPED))
                 self._note(st)
