@@ -553,7 +553,7 @@ def mock_irc5_cmd(
     password: str = typer.Option(DEFAULT_PASSWORD, help="Its password (a mock's; never a real controller's)."),
     q0: str = typer.Option(",".join(f"{v:g}" for v in Q_TEST5_DEG),
                            help="Initial joint angles, 6 comma-separated deg (default: Test 5 of Table 6)."),
-    config: str = typer.Option("", help="The link file (default config/irc5.yaml): folder, polling, limits."),
+    config: Path | None = typer.Option(None, help="The link file (default config/irc5.yaml): folder, polling, limits."),
 ) -> None:
     """Run a mock IRC5 (FTP on 127.0.0.1 + the RAPID module's emulation) until Ctrl-C."""
     from .cli import fail
@@ -566,7 +566,7 @@ def mock_irc5_cmd(
         fail(f"--port: {port} not in 0..65535")
     if speedup <= 0:
         fail(f"--speedup: {speedup} must be > 0")
-    cfg = P.load_link_config(config or None)
+    cfg = P.load_link_config(config)
     try:
         mock = MockIRC5(port=port, system=system, user=user, password=password, q0_deg=q0_deg,
                         speedup=speedup, cfg=cfg)
