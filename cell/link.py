@@ -8,7 +8,7 @@ Poses are flange (tool0) poses in the robot base frame (wobj0), 4x4, metres.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Protocol, runtime_checkable
+from typing import Callable, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -64,7 +64,9 @@ class StalePose(LinkError):
 class RobotLink(Protocol):
     def read_state(self) -> RobotState: ...
 
-    def move(self, b_T_f_target: np.ndarray) -> RobotState: ...
+    def move(self, b_T_f_target: np.ndarray, on_sent: Callable[[], None] | None = None) -> RobotState:
+        """Send the target, wait for its acknowledgement; ``on_sent()`` once the command is committed."""
+        ...
 
     def stop(self) -> None: ...
 

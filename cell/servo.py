@@ -474,7 +474,7 @@ def _observe(world: World, writer, k: int, clock) -> tuple[dict, Any]:
 
 def _send(world: World, target: np.ndarray, ms: dict, clock, on_sent: Callable[[], None]):
     """Send the flange target and wait for its acknowledgement; fills the link timings.
-    ``on_sent`` runs once the command is out (or after the exchange, if the link cannot tell)."""
+    ``on_sent`` runs once the command is out."""
     sent_at: list[float | None] = [None]
 
     def sent() -> None:
@@ -482,13 +482,9 @@ def _send(world: World, target: np.ndarray, ms: dict, clock, on_sent: Callable[[
         on_sent()
 
     t0 = clock()
-    ack = _move(world.link, target, sent)
-    if sent_at[0] is None:
-        on_sent()
+    ack = world.link.move(target, on_sent=sent)
     ms["link"] = _ms(t0, clock())
-    # A link that cannot say when its command was out: the whole exchange (send, motion,
-    # acknowledgement) counts as "send", an upper bound on the software's part.
-    ms["send"] = _ms(t0, sent_at[0]) if sent_at[0] is not None else ms["link"]
+    ms["send"] = _ms(t0, sent_at[0])
     ms["wait"] = ms["link"] - ms["send"]
     return ack
 
@@ -619,17 +615,6 @@ class _DeferredSigint:
             signal.signal(signal.SIGINT, self._previous[0])
             signal.signal(signal.SIGTERM, self._previous[1])
             self._previous = None
-
-
-def _move(link, b_T_f_target: np.ndarray, on_sent: Callable[[], None]):
-    """link.move, telling ``on_sent`` when the command is committed if the link can say so."""
-    import inspect
-
-    try:
-        takes_hook = "on_sent" in inspect.signature(link.move).parameters
-    except (TypeError, ValueError):  # pragma: no cover - builtins without a signature
-        takes_hook = False
-    return link.move(b_T_f_target, on_sent=on_sent) if takes_hook else link.move(b_T_f_target)
 
 
 def _tell_stop(link) -> str | None:
