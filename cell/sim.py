@@ -20,14 +20,13 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 
 from .control import IBVS, PDSMC, SMC
 from .geometry import inv_T, make_T, se3_exp
 from .planning import Plan, make_plan
 from .robot import Robot
-from .scenario import Disturbance, Scenario
+from .scenario import Disturbance, Scenario, pose_from_corners
 from .task import ServoTask
 
 DEPTH_MODES = ("true", "desired", "fixed", "estimated")
@@ -77,12 +76,11 @@ class SimLog:
 
 def _estimate_depths(scn: Scenario, f_px: np.ndarray) -> np.ndarray:
     """Depths from the image alone: planar PnP of the current corners with the known plate."""
-    obj = scn.plate.corners_o()
-    ok, rvec, tvec = cv2.solvePnP(obj, f_px.reshape(4, 1, 2), scn.camera.K, None, flags=cv2.SOLVEPNP_SQPNP)
-    if not ok:
-        raise ValueError(f"scenario {scn.name}: planar PnP found no pose for the features {f_px} (depth 'estimated')")
-    R = cv2.Rodrigues(rvec)[0]
-    return (obj @ R.T + tvec.reshape(3))[:, 2]
+    try:
+        o_T_c, _ = pose_from_corners(scn.camera, scn.plate, f_px.reshape(4, 2))
+    except ValueError as exc:
+        raise ValueError(f"scenario {scn.name}: {exc}: features {f_px} (depth 'estimated')") from None
+    return scn.plate.depths_m(inv_T(o_T_c))
 
 
 def initial_joints(robot: Robot, b_T_c: np.ndarray, name: str = "") -> np.ndarray:
