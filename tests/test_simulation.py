@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from cell.camera import load_camera
-from cell.config import ConfigError
+from cell.config import CONFIG_DIR, ConfigError
 from cell.control import IBVS
 from cell.metrics import compute_metrics, joint_margin_deg, min_border_px, path_length_mm, settling_time
 from cell.planning import make_plan
@@ -341,7 +341,7 @@ def test_cli_bad_scenario_file_names_file_field_and_value(tmp_path):
     assert str(bad) in r.stderr and "initial_px" in r.stderr and "[[1, 2]" in r.stderr
     assert not (tmp_path / "x.json").exists()
     typo = tmp_path / "typo.yaml"
-    typo.write_text((load_scenario("test1").source and open(load_scenario("test1").source).read()) + "gains_typo: 1\n")
+    typo.write_text((CONFIG_DIR / "scenarios" / "test1.yaml").read_text() + "gains_typo: 1\n")
     r = run_cli("simulate", str(typo))
     assert r.returncode == 2 and "gains_typo" in r.stderr
     r = run_cli("simulate", "test1", "--controller", "nope")
