@@ -2,7 +2,16 @@
 
 from __future__ import annotations
 
+import os
+
 import pytest
+
+if os.environ.get("PYTEST_XDIST_WORKER"):
+    # One worker per core already keeps the cores busy; OpenCV and OpenBLAS would each start a
+    # thread per core more, which then wait on one another (and so do the `cell` processes a test
+    # starts, which inherit this). Set before either library is imported by a test module.
+    for _var in ("OPENCV_FOR_THREADS_NUM", "OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS"):
+        os.environ.setdefault(_var, "1")
 
 
 @pytest.fixture(scope="session")
