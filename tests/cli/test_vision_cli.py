@@ -16,7 +16,7 @@ from cell.cli.app import app
 from cell.core.camera import Camera
 from cell.core.camera_file import write_camera_file
 from helpers.real_views import DATA
-from helpers.vision_scenes import corner_errors_px, reference_image, rendered
+from helpers.vision_scenes import corner_errors_px, make_scenes, reference_image
 from vision.boards import detect_view, parse_board
 
 runner = CliRunner()
@@ -26,7 +26,8 @@ TRUTH = Camera(1429.0, 1429.0, 512.0, 288.0, 1024, 576, "truth", (-0.3, 0.1, 0.0
 def scenes_on_disk(tmp_path, n=4):
     folder = tmp_path / "frames"
     folder.mkdir()
-    chosen = [(s, img) for s, img in rendered() if s.camera == "webcam" and not s.bright][:n]
+    # Each scene is seeded on its own: render only the n chosen, not the whole test set.
+    chosen = [(s, s.image()) for s in make_scenes() if s.camera == "webcam" and not s.bright][:n]
     for s, img in chosen:
         cv2.imwrite(str(folder / f"{s.name}.png"), img)
     ref = tmp_path / "ref.png"
