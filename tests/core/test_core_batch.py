@@ -1,6 +1,8 @@
 """Eq. 3, the SE(3) exponential, the least squares and the three control laws over a leading batch
 axis: what `cell sweep`'s batched kernel steps is what one case steps, case by case."""
 
+import warnings
+
 import numpy as np
 import pytest
 from scipy.linalg import expm
@@ -63,6 +65,28 @@ def test_se3_exp_over_a_batch_is_the_matrix_exponential_of_each_twist():
         assert np.allclose(T[i], expm(_hat(v) * 0.1), rtol=0, atol=1e-12)
         assert np.allclose(T[i], se3_exp(v, 0.1), rtol=0, atol=1e-15)
     assert se3_exp(V[0], 0.1).shape == (4, 4)
+
+
+def test_se3_exp_of_a_camera_holding_still_is_the_identity_with_no_0_by_0():
+    # A zero twist (the camera holding still, every control step of a settled run) takes the series;
+    # the closed forms' sin(th) / th must not be evaluated at th = 0 too (numpy warns of 0 / 0).
+    V = np.zeros((3, 6))
+    V[1] = [0.1, 0.0, 0.0, 0.0, 0.5, 0.0]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        one, stack = se3_exp(np.zeros(6), 0.004), se3_exp(V, 0.004)
+    assert np.array_equal(one, np.eye(4)) and np.array_equal(stack[0], np.eye(4))
+    assert np.allclose(stack[1], expm(_hat(V[1]) * 0.004), rtol=0, atol=1e-15)
+
+
+def test_project_over_a_batch_is_each_case_s_pixels():
+    P = np.concatenate([RNG.uniform(-0.1, 0.1, (B, 4, 2)), RNG.uniform(0.3, 0.8, (B, 4, 1))], axis=2)
+    P[3, 2, 2] = -0.2  # one corner behind its camera
+    uv = CAM.project(P)
+    assert uv.shape == (B, 4, 2)
+    for i in range(B):
+        assert np.array_equal(uv[i], CAM.project(P[i]), equal_nan=True)
+    assert np.isnan(uv[3, 2]).all() and np.isfinite(np.delete(uv.reshape(-1, 2), 3 * 4 + 2, axis=0)).all()
 
 
 def _jacobians(n: int = B) -> np.ndarray:
@@ -142,3 +166,35 @@ def test_pinv_apply_on_a_stack_of_rank_deficient_matrices_gives_finite_minimum_n
     x = pinv_apply(bad, r)
     assert np.all(np.isfinite(x))
     assert np.allclose(x, (np.linalg.pinv(bad) @ r[..., None])[..., 0], atol=1e-9)
+
+
+def _plate_j(corners_px, Z_m: float) -> np.ndarray:
+    return interaction_matrix_px(CAM, np.asarray(corners_px, float), np.full(4, Z_m))
+
+
+SQUARE = [[300.0, 200.0], [400.0, 210.0], [390.0, 300.0], [310.0, 290.0]]
+EDGE_ON = [[100.0, 100.0], [200.0, 200.0], [300.0, 300.0], [400.0, 400.0]]  # the plate seen edge-on
+
+
+def test_pinv_apply_on_a_stack_sends_an_edge_on_view_to_svd_whatever_j_s_scale():
+    # Four collinear corners: J has rank 5, but QR leaves rounding (~1e-12), not 0, on R's diagonal.
+    # Against the case's largest entry (3200, px units) it is far below QR_RANK_TOL; a tolerance that
+    # ignores J's scale (divided by the largest instead of multiplied) lets it through to a QR solve.
+    J = np.stack([_plate_j(SQUARE, 0.5), _plate_j(EDGE_ON, 0.5)])
+    r = RNG.normal(size=(2, 8)) * 30
+    x = pinv_apply(J, r)
+    for i in range(2):
+        assert np.allclose(x[i], np.linalg.pinv(J[i]) @ r[i], rtol=0, atol=1e-9)
+
+
+def test_pinv_apply_decides_each_case_s_solver_from_that_case_alone():
+    # A case's twist is bit for bit the same alone as in a stack, whatever its neighbours: beside an
+    # edge-on view (rank 5, SVD), a view ten times closer (ten times J's scale) and a nearly edge-on one
+    # far off (a corner 1e-5 px off the line: R's smallest diagonal entry 5e-9 of its own largest, so
+    # QR, but 1e-10 of the closer view's). So a sweep's case does not depend on the batch it ran in.
+    near_edge_on = [EDGE_ON[0], [200.0, 200.00001], *EDGE_ON[2:]]
+    J = np.stack([_plate_j(SQUARE, 0.5), _plate_j(EDGE_ON, 0.5), _plate_j(SQUARE, 0.05), _plate_j(near_edge_on, 2.0)])
+    r = RNG.normal(size=(4, 8)) * 30
+    x = pinv_apply(J, r)
+    for i in range(4):
+        assert np.array_equal(x[i], pinv_apply(J[i : i + 1], r[i : i + 1])[0]), i

@@ -8,7 +8,7 @@ import math
 import numpy as np
 
 from cell.core.camera import Camera, interaction_matrix, interaction_matrix_px
-from cell.core.control import scale_twist_to_limits
+from cell.core.control import AdaptiveGain, scale_twist_to_limits
 from cell.core.geometry import pose_from_mm_quat, se3_exp
 from cell.core.metrics import feature_error_norms, joint_margin_deg, path_length_mm, peak_tracking_px
 from cell.core.planning import bezier_control_points, make_plan
@@ -42,6 +42,15 @@ def test_camera_model_in_double():
     # float32(0.7) = 0.69999998807...: a hair inside a 0.7 px margin, so not in view.
     assert not CAM.in_view(np.array([[0.7, 500.0]], np.float32), margin_px=0.7)
     assert CAM.in_view(np.array([[0.7, 500.0]]), margin_px=0.7)
+
+
+def test_a_camera_without_a_lens_leaves_every_pixel_as_it_is():
+    # Bit for bit, and a copy: sent through the lens model with its five zero coefficients instead,
+    # (u - cx) / fx * fx + cx comes back an ulp off (1e-13 px) for some of these pixels.
+    uv = np.random.default_rng(5).uniform(0.0, 1024.0, size=(64, 2))
+    for f in (CAM.undistort_px, CAM.distort_px):
+        out = f(uv)
+        assert np.array_equal(out, uv) and not np.shares_memory(out, uv)
 
 
 def _rows(x, y, iz, f):
@@ -96,6 +105,14 @@ def test_twists_and_poses_in_double():
     _near(r, ratio)
     _close(Vs, [c / ratio for c in _f(V32)])
     _close(scale_twist_to_limits(V32, 1.0)[0], _f(V32), rtol=0.0)
+
+
+def test_the_adaptive_gain_in_double():
+    gain = AdaptiveGain(4.0, 0.4, 30.0)  # lambda(x) = 3.6 exp(-30 x / 3.6) + 0.4
+    x32 = np.array([0.0123, 0.2, 1.7], np.float32)
+    want = [3.6 * math.exp(-30.0 * x / 3.6) + 0.4 for x in _f(x32)]
+    _close(gain(x32), want)
+    _near(gain(x32[1]), want[1])
 
 
 def test_plans_in_double():
