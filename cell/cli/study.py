@@ -206,7 +206,7 @@ def _run_options(
         try:
             adaptive = AdaptiveGain(*(float(v) for v in adaptive_gain.split(",", 2)))
         except (TypeError, ValueError) as exc:
-            fail(f"--adaptive-gain {adaptive_gain}: expected L0,LINF,SLOPE with L0 > 0, LINF > 0, SLOPE >= 0 ({exc})")
+            fail(f"--adaptive-gain {adaptive_gain}: expected L0,LINF,SLOPE with L0 >= LINF > 0, SLOPE >= 0 ({exc})")
     return RunOptions(
         dt_s=dt,
         gain=gain,

@@ -44,6 +44,10 @@ class AdaptiveGain:
             raise ValueError(
                 f"adaptive gain needs L0 > 0, LINF > 0, SLOPE >= 0, got {self.l0:g},{self.linf:g},{self.slope:g}"
             )
+        if self.l0 < self.linf:  # the exponent's sign flips: lambda would fall below zero and without bound
+            raise ValueError(
+                f"adaptive gain needs L0 >= LINF (the gain at zero error), got {self.l0:g} < {self.linf:g}"
+            )
 
     def __call__(self, x):
         """lambda(x): a number for a number, an array (each case's) for an array."""
