@@ -1,4 +1,5 @@
-"""``cell mock-irc5``: the mock IRC5 (cell.sim.mock_irc5) in the foreground until Ctrl-C."""
+"""``cell mock-irc5``: the mock IRC5 (cell.sim.mock_irc5, or cell.sim.mock_irc5_egm with
+``--egm-pc-port``) in the foreground until Ctrl-C."""
 
 from __future__ import annotations
 
@@ -43,32 +44,63 @@ def mock_irc5_cmd(
         100.0,
         help="The FlexPendant speed override, % (1-100): moves take 100/override times longer (rapid controller only).",
     ),
+    egm_pc_port: int | None = typer.Option(
+        None,
+        help="Run rapid/IbvsEgm.mod instead: its EGM stream goes to this UDP port of 127.0.0.1, where the "
+        "PC's EGM link listens (its cell file's link.port). Real time: speedup 1, rapid controller.",
+    ),
+    egm_comm_timeout: float = typer.Option(
+        1.0, help="With --egm-pc-port: EGMSetupUC's \\CommTimeout, s: the arm stops after this long without the PC."
+    ),
 ) -> None:
     """Run a mock IRC5 (FTP on 127.0.0.1 + the RAPID module, interpreted) until Ctrl-C."""
 
     q0_deg = _check_options(q0, port, speedup, system, controller, speed_override)
+    if egm_pc_port is not None:
+        _check_egm_options(egm_pc_port, egm_comm_timeout, speedup, controller)
     try:
         cfg = load_link_config(config)
     except ConfigError as exc:
         fail(str(exc))
+    kw = dict(
+        port=port,
+        system=system,
+        user=user,
+        password=password,
+        q0_deg=q0_deg,
+        speedup=speedup,
+        cfg=cfg,
+        controller=controller,
+        speed_override_pct=speed_override,
+        ftp="process",  # as a separate machine's: cell/sim/mock_ftp.py
+    )
     try:
-        mock = MockIRC5(
-            port=port,
-            system=system,
-            user=user,
-            password=password,
-            q0_deg=q0_deg,
-            speedup=speedup,
-            cfg=cfg,
-            controller=controller,
-            speed_override_pct=speed_override,
-            ftp="process",
-        )  # as a separate machine's: cell/sim/mock_ftp.py
+        mock = MockIRC5(**kw) if egm_pc_port is None else _egm_mock(kw, egm_pc_port, egm_comm_timeout)
     except ValueError as exc:
         fail(f"--q0: {exc}")
     _start(mock, port)
     _take_signals()  # before the banner: a Ctrl-C that follows it is the serving loop's to take
-    _serve(mock, lambda: _banner(mock, user, password, system, cfg.folder, speedup, controller))
+    egm = None if egm_pc_port is None else f"udp://127.0.0.1:{egm_pc_port}"
+    _serve(mock, lambda: _banner(mock, user, password, system, cfg.folder, speedup, controller, egm))
+
+
+def _check_egm_options(pc_port: int, comm_timeout: float, speedup: float, controller: str) -> None:
+    if not 1 <= pc_port <= 65535:
+        fail(f"--egm-pc-port: {pc_port} not in 1..65535")
+    if not (math.isfinite(comm_timeout) and 0 < comm_timeout <= 60):
+        fail(f"--egm-comm-timeout: {comm_timeout:g} must be in (0, 60] s")
+    if speedup != 1.0:
+        fail(f"--speedup: {speedup:g} with --egm-pc-port: EGM runs in real time (4 ms cycles), speedup 1 only")
+    if controller != "rapid":
+        fail(f"--controller: {controller!r} with --egm-pc-port: the EGM mock runs rapid/IbvsEgm.mod (rapid only)")
+
+
+def _egm_mock(kw: dict, pc_port: int, comm_timeout_s: float):
+    from cell.sim.mock_egm import EgmSetup
+    from cell.sim.mock_irc5_egm import MockEgmIRC5
+
+    # The 4 ms loop in a process of its own, as on a separate machine (cell/sim/mock_egm.py).
+    return MockEgmIRC5(egm=EgmSetup(pc_port=pc_port, comm_timeout_s=comm_timeout_s, process=True), **kw)
 
 
 def _check_options(q0: str, port: int, speedup: float, system: str, controller: str, speed_override: float) -> list:
@@ -90,13 +122,14 @@ def _check_options(q0: str, port: int, speedup: float, system: str, controller: 
     return q0_deg
 
 
-def _banner(mock, user: str, password: str, system: str, folder: str, speedup: float, controller: str) -> None:
+def _banner(mock, user, password, system, folder, speedup, controller, egm: str | None) -> None:
     """Where the mock listens, its account and folders: what a client needs to connect."""
     source = "the mock's default" if password == DEFAULT_PASSWORD else "given with --password"
+    module = "IbvsServer.mod" if egm is None else f"IbvsEgm.mod, its EGM stream to {egm}"
     print(
         f"mock IRC5 on ftp://127.0.0.1:{mock.port} user {user!r} password {password!r} ({source}; a client "
         f"reads them from IRC5_FTP_USER and IRC5_FTP_PASSWORD), system folder /hd0a/{system}/HOME, protocol "
-        f"folder HOME:/{folder}, speedup {speedup:g}, controller {controller}. Ctrl-C to stop.",
+        f"folder HOME:/{folder}, speedup {speedup:g}, controller {controller} ({module}). Ctrl-C to stop.",
         flush=True,
     )
 
