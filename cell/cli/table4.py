@@ -10,8 +10,8 @@ from typing import TYPE_CHECKING
 
 import typer
 
+from cell.cli.case_outputs import TABLE4_KEYS, fmt, metrics_record, write_case_outputs
 from cell.cli.common import check_output_dir, check_output_file, fail, write_output
-from cell.cli.study import TABLE4_KEYS, fmt, metrics_record, write_case_outputs
 
 if TYPE_CHECKING:
     from cell.study.cases import CaseResult
