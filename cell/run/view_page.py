@@ -125,7 +125,10 @@ function summarize(s) { if (!s) return [];
   return [["iterations to converge", said(s.iterations_to_converge, "not converged")],
     ["frames / commands sent", said(s.frames, "-") + " / " + said(s.commands_sent, "-")],
     ["final error", said(s.final_error_px, "- (no detection)", " px")],
-    ["software ms (median, p95)", said(s.software_ms_median, "-") + ", " + said(s.software_ms_p95, "-")]]; }
+    ["software ms (median, p95)", said(s.software_ms_median, "-") + ", " + said(s.software_ms_p95, "-")],
+    ["robot time", said(s.duration_s, "- (no command was sent)", " s from the first command to the end")]]
+    .concat(s.egm ? [["EGM stream", s.egm.cycles + " cycles answered, " + s.egm.missed + " missed, reference "
+      + "period p99 " + said(s.egm.period_p99_ms, "-", " ms")]] : []); }
 function paintText(r) {
   $("k").textContent = r.k; $("state").textContent = r.state; $("err").textContent = fmt(r.e_final_px, 2) + " px";
   const ms = r.ms || {}; $("sw").textContent = fmt(ms.software, 2); $("it").textContent = fmt(ms.iteration, 1);

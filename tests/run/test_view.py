@@ -17,6 +17,7 @@ import urllib.request
 
 import pytest
 
+from cell.base.config import CONFIG_DIR
 from cell.run.runlog import read_run
 from cell.run.view import LiveView, ViewError, parse_address
 from helpers.cli import CELL, slow_config
@@ -117,13 +118,19 @@ def test_the_page_shows_the_run_live_and_its_stop_button_ends_it_as_ctrl_c_does(
 
 
 @pytest.mark.slow
-def test_after_the_run_the_page_stays_with_its_outcome_and_every_iteration_until_ctrl_c(tmp_path, browser):
-    """The built-in cell at its own speed: the run is over in seconds; the page opened after it shows
-    the outcome and the summary, its scrubber shows an early iteration's frame, and Ctrl-C closes it
-    with the run's own exit code (the run converged: 0, not 130)."""
+@pytest.mark.parametrize("link", ["ftp", "egm"])
+def test_after_the_run_the_page_stays_with_its_outcome_and_every_iteration_until_ctrl_c(tmp_path, browser, link):
+    """The built-in cell at its own speed, over the file link or streaming over EGM
+    (config/cell-egm.yaml): the run is over in seconds; the page opened after it shows the outcome
+    and the summary, its scrubber shows an early iteration's frame, and Ctrl-C closes it with the
+    run's own exit code (the run converged: 0, not 130)."""
     out = tmp_path / "runs"
+    config = ["--config", str(CONFIG_DIR / "cell-egm.yaml")] if link == "egm" else []
     proc = subprocess.Popen(
-        [*CELL, "servo", "--view", "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+        [*CELL, "servo", "--view", *config, "--out", str(out)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
     )
     try:
         url = _first_line(proc)
@@ -138,6 +145,8 @@ def test_after_the_run_the_page_stays_with_its_outcome_and_every_iteration_until
         assert "Run ended: converged (exit 0)" in page.inner_text("#outcome")
         summary = page.inner_text("#summary")
         assert "iterations to converge" in summary and "null" not in summary and "undefined" not in summary
+        assert "s from the first command to the end" in summary  # the robot time, as the terminal says
+        assert ("EGM stream" in summary and " cycles answered, " in summary) == (link == "egm"), summary
         n = int(page.eval_on_selector("#scrub", "e => e.max"))
         assert n == len(read_run(next(out.iterdir())).events) - 1
         page.wait_for_function(f"document.getElementById('frame').dataset.k == {n}", timeout=30000)
