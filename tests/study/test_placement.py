@@ -2,11 +2,11 @@
 
 config/placement_search.json records the search whole: every point of a grid around the shipped pose
 with its 1 px settling times, first-step joint speed ratios and stop reasons on Tests 1-3, and its
-cost. The fast tests hold the record's grid to the code's (the shipped pose its middle point), its
-ranking to the feasibility and cost recomputed from each row's figures, and the shipped pose to its
-first row (a strict expected failure while the shipped pose is not the grid's best: docs/simulation.md);
-the slow one reruns the search on the grid's five lines through the shipped pose, and the record's
-best point, and finds the record's figures. A pose edited by hand, a grid changed without a new
+cost. The fast test holds the record's grid to the code's (the shipped pose its middle point) and
+its ranking to the feasibility and cost recomputed from each row's figures (the shipped pose is not
+the grid's best: docs/simulation.md says where it ranks and why it stays); the slow one reruns the
+search on the grid's five lines through the shipped pose, and the record's best point, and finds
+the record's figures. A pose edited by hand, a grid changed without a new
 record, or a simulator change that moves the search's figures fails one of them. After such a
 change, rewrite the record (`.venv/bin/python tests/study/test_placement.py`, one simulation
 process, a minute or two).
@@ -62,16 +62,6 @@ def test_the_placement_record_is_the_search_of_the_code_ranked_by_its_figures():
             assert r["cost"] == cost, r["point"]
         keys.append((cost, math.inf if None in ratios else max(ratios)))
     assert keys == sorted(keys) and keys[0] < keys[1] and math.isfinite(keys[0][0])  # a unique, feasible best
-
-
-@pytest.mark.xfail(
-    strict=True,
-    reason="the shipped pose is not the grid's best (config/placement_search.json's first row); "
-    "shipping that row moves every Table 4 figure in the docs",
-)
-def test_shipped_placement_is_the_first_row_of_the_recorded_search():
-    best = _record()["rows"][0]["point"]
-    np.testing.assert_allclose(default_placement(), plate_pose(best), rtol=0, atol=1e-12)
 
 
 @pytest.mark.slow
