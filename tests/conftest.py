@@ -7,11 +7,19 @@ import os
 import pytest
 
 if os.environ.get("PYTEST_XDIST_WORKER"):
-    # One worker per core already keeps the cores busy; OpenCV and OpenBLAS would each start a
-    # thread per core more, which then wait on one another (and so do the `cell` processes a test
-    # starts, which inherit this). Set before either library is imported by a test module.
+    # The workers already keep the cores busy; OpenCV and OpenBLAS would each start a thread per
+    # core more, which then wait on one another (and so do the `cell` processes a test starts, which
+    # inherit this). Set before either library is imported by a test module.
     for _var in ("OPENCV_FOR_THREADS_NUM", "OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS"):
         os.environ.setdefault(_var, "1")
+
+
+def pytest_xdist_auto_num_workers(config):
+    """``-n auto`` (pyproject's addopts): one worker more than the cores this process may use. Many
+    tests wait in real time (an EGM run at 4 ms cycles, an FTP poll, a process's start and stop, a
+    browser's page): the extra worker's CPU work fills those waits."""
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    return cores + 1
 
 
 @pytest.fixture(scope="session")
