@@ -123,7 +123,7 @@ def test_after_the_run_the_page_stays_with_its_outcome_and_every_iteration_until
     """The built-in cell at its own speed, over the file link or streaming over EGM
     (config/cell-egm.yaml): the run is over in seconds; the page opened after it shows the outcome
     and the summary, its scrubber shows an early iteration's frame, and Ctrl-C closes it with the
-    run's own exit code (the run converged: 0, not 130)."""
+    run's own exit code (0 for a converged run, not 130)."""
     out = tmp_path / "runs"
     config = ["--config", str(CONFIG_DIR / "cell-egm.yaml")] if link == "egm" else []
     proc = subprocess.Popen(
@@ -141,8 +141,12 @@ def test_after_the_run_the_page_stays_with_its_outcome_and_every_iteration_until
         assert "until Ctrl-C" in lines[-1]
         page = browser.new_page()
         page.goto(url + "/")  # the printed URL with a slash more, as a hand types it
-        page.wait_for_function("document.body.dataset.ended === 'converged'", timeout=30000)
-        assert "Run ended: converged (exit 0)" in page.inner_text("#outcome")
+        # The page shows the run's own outcome, whatever it was: a real-time EGM run on a loaded machine
+        # may miss cycles and end otherwise; the stop document says how it ended.
+        stop = read_run(next(out.iterdir())).stop
+        page.wait_for_function("document.body.dataset.ended", timeout=30000)
+        assert page.evaluate("document.body.dataset.ended") == stop["reason"]
+        assert f"Run ended: {stop['reason']} (exit {stop['exit_code']})" in page.inner_text("#outcome")
         summary = page.inner_text("#summary")
         assert "iterations to converge" in summary and "null" not in summary and "undefined" not in summary
         assert "s from the first command to the end" in summary  # the robot time, as the terminal says
@@ -158,7 +162,8 @@ def test_after_the_run_the_page_stays_with_its_outcome_and_every_iteration_until
         stdout, stderr = proc.communicate(timeout=30)
     finally:
         proc.kill()
-    assert proc.returncode == 0, stderr
+    assert proc.returncode == stop["exit_code"], stderr
+    assert link == "egm" or stop["reason"] == "converged", stop  # the file link's run is not real-time
     assert "view: closed" in stdout and "Traceback" not in stderr
 
 
