@@ -23,7 +23,17 @@ import numpy as np
 import pytest
 
 from cell.base.config import CONFIG_DIR
-from cell.study.placement_search import GRID, PITCH_DEG, TESTS, plate_pose, score_points, search, write_record
+from cell.study.placement_search import (
+    CASES,
+    FIRST_STEP_LIMIT,
+    GRID,
+    PITCH_DEG,
+    TESTS,
+    plate_pose,
+    score_points,
+    search,
+    write_record,
+)
 from cell.study.scenario import default_placement
 
 RECORD = CONFIG_DIR / "placement_search.json"
@@ -45,6 +55,7 @@ def _shipped_point() -> dict:
 def test_the_placement_record_is_the_search_of_the_code_ranked_by_its_figures():
     rec = _record()
     assert rec["grid"] == {k: list(v) for k, v in GRID.items()} and rec["tests"] == list(TESTS)
+    assert rec["cases"] == {k: list(v) for k, v in CASES.items()}
     assert rec["pitch_deg"] == PITCH_DEG
     rows = rec["rows"]
     assert sorted(_key(r["point"]) for r in rows) == sorted(itertools.product(*GRID.values()))
@@ -54,8 +65,11 @@ def test_the_placement_record_is_the_search_of_the_code_ranked_by_its_figures():
     # times; a tie to the smaller largest first-step ratio.
     keys = []
     for r in rows:
-        ratios, settle = ([r[f][t] for t in TESTS] for f in ("first_step_ratio", "settling_1px_s"))
-        feasible = None not in ratios and max(ratios) <= 1.0 and all(r["stop_reason"][t] is None for t in TESTS)
+        ratios = [r["first_step_ratio"][c] for c in CASES]
+        settle = [r["settling_1px_s"][t] for t in TESTS]
+        feasible = (
+            None not in ratios and max(ratios) <= FIRST_STEP_LIMIT and all(r["stop_reason"][c] is None for c in CASES)
+        )
         cost = round(settle[0] + settle[1] + settle[2], 6) if feasible and None not in settle else math.inf
         assert (r["cost"] is None) == math.isinf(cost), r["point"]
         if r["cost"] is not None:
@@ -79,8 +93,8 @@ def test_the_search_rerun_through_the_shipped_pose_finds_the_recorded_figures():
         rec = recorded[key]
         assert row["settling_1px_s"] == rec["settling_1px_s"] and row["stop_reason"] == rec["stop_reason"], key
         assert row["cost"] == rec["cost"], key
-        for t in TESTS:
-            assert row["first_step_ratio"][t] == pytest.approx(rec["first_step_ratio"][t], rel=1e-9), (key, t)
+        for c in CASES:
+            assert row["first_step_ratio"][c] == pytest.approx(rec["first_step_ratio"][c], rel=1e-9), (key, c)
 
 
 if __name__ == "__main__":
