@@ -46,15 +46,17 @@ def _first_line(proc) -> str:
     return line.split(" ", 1)[1].strip()
 
 
-@pytest.fixture
-def browser(tmp_path):
+@pytest.fixture(scope="module")
+def browser(tmp_path_factory):
+    """One headless chromium for the module's page tests (its start costs seconds); each test opens
+    pages of its own."""
     from playwright import sync_api  # the test extra; its Python API only, pointed at Debian's chromium
 
     if not shutil.which("chromium"):
         pytest.fail("chromium is missing: .ci/run installs it (apt-get install -y chromium)")
     with sync_api.sync_playwright() as p:
         b = p.chromium.launch_persistent_context(
-            tempfile.mkdtemp(dir=tmp_path),
+            tempfile.mkdtemp(dir=tmp_path_factory.mktemp("chromium")),
             executable_path=CHROMIUM,
             headless=True,
             args=CHROMIUM_FLAGS,
@@ -66,8 +68,16 @@ def browser(tmp_path):
             b.close()
 
 
+@pytest.fixture
+def page(browser):
+    """A page of the module's browser, closed after the test (its event stream with it)."""
+    pg = browser.new_page()
+    yield pg
+    pg.close()
+
+
 @pytest.mark.slow
-def test_the_page_shows_the_run_live_and_its_stop_button_ends_it_as_ctrl_c_does(tmp_path, browser):
+def test_the_page_shows_the_run_live_and_its_stop_button_ends_it_as_ctrl_c_does(tmp_path, page):
     """Frame appears and updates, the error plot grows, /state and /frame.jpg answer, and Stop ends
     the run: exit 130, the stop document naming the view, no command after the stop."""
     out = tmp_path / "runs"
@@ -90,7 +100,6 @@ def test_the_page_shows_the_run_live_and_its_stop_button_ends_it_as_ctrl_c_does(
     try:
         url = _first_line(proc)
         assert url.startswith("http://127.0.0.1:") and "token" not in url  # loopback: no token needed
-        page = browser.new_page()
         page.goto(url)
         page.wait_for_function("document.getElementById('frame').dataset.k >= 1", timeout=30000)
         k0 = int(page.eval_on_selector("#frame", "e => e.dataset.k"))
@@ -119,7 +128,7 @@ def test_the_page_shows_the_run_live_and_its_stop_button_ends_it_as_ctrl_c_does(
 
 @pytest.mark.slow
 @pytest.mark.parametrize("link", ["ftp", "egm"])
-def test_after_the_run_the_page_stays_with_its_outcome_and_every_iteration_until_ctrl_c(tmp_path, browser, link):
+def test_after_the_run_the_page_stays_with_its_outcome_and_every_iteration_until_ctrl_c(tmp_path, page, link):
     """The built-in cell at its own speed, over the file link or streaming over EGM
     (config/cell-egm.yaml): the run is over in seconds; the page opened after it shows the outcome
     and the summary, its scrubber shows an early iteration's frame, and Ctrl-C closes it with the
@@ -139,7 +148,6 @@ def test_after_the_run_the_page_stays_with_its_outcome_and_every_iteration_until
             lines.append(proc.stdout.readline())
             assert lines[-1], "".join(lines)
         assert "until Ctrl-C" in lines[-1]
-        page = browser.new_page()
         page.goto(url + "/")  # the printed URL with a slash more, as a hand types it
         # The page shows the run's own outcome, whatever it was: a real-time EGM run on a loaded machine
         # may miss cycles and end otherwise; the stop document says how it ended.
