@@ -49,15 +49,16 @@ def mock_irc5_cmd(
         help="Run rapid/IbvsEgm.mod instead: its EGM stream goes to this UDP port of 127.0.0.1, where the "
         "PC's EGM link listens (its cell file's link.port). Real time: speedup 1, rapid controller.",
     ),
-    egm_comm_timeout: float = typer.Option(
-        1.0, help="With --egm-pc-port: EGMSetupUC's \\CommTimeout, s: the arm stops after this long without the PC."
+    egm_comm_timeout: float | None = typer.Option(
+        None,
+        help="With --egm-pc-port: EGMSetupUC's \\CommTimeout, s (default 0.5, rapid/IbvsEgm.mod's "
+        "COMM_TIMEOUT_S): the arm stops after this long without the PC.",
     ),
 ) -> None:
     """Run a mock IRC5 (FTP on 127.0.0.1 + the RAPID module, interpreted) until Ctrl-C."""
 
     q0_deg = _check_options(q0, port, speedup, system, controller, speed_override)
-    if egm_pc_port is not None:
-        _check_egm_options(egm_pc_port, egm_comm_timeout, speedup, controller)
+    egm_comm_timeout = _check_egm_options(egm_pc_port, egm_comm_timeout, speedup, controller)
     try:
         cfg = load_link_config(config)
     except ConfigError as exc:
@@ -84,7 +85,13 @@ def mock_irc5_cmd(
     _serve(mock, lambda: _banner(mock, user, password, system, cfg.folder, speedup, controller, egm))
 
 
-def _check_egm_options(pc_port: int, comm_timeout: float, speedup: float, controller: str) -> None:
+def _check_egm_options(pc_port: int | None, comm_timeout: float | None, speedup: float, controller: str) -> float:
+    """The EGM options checked (exit 2 naming the bad one); the comm timeout, s."""
+    if pc_port is None:
+        if comm_timeout is not None:
+            fail("--egm-comm-timeout: only with --egm-pc-port (the FTP module has no EGM session)")
+        return 0.0
+    comm_timeout = 0.5 if comm_timeout is None else comm_timeout  # rapid/IbvsEgm.mod's COMM_TIMEOUT_S
     if not 1 <= pc_port <= 65535:
         fail(f"--egm-pc-port: {pc_port} not in 1..65535")
     if not (math.isfinite(comm_timeout) and 0 < comm_timeout <= 60):
@@ -93,6 +100,7 @@ def _check_egm_options(pc_port: int, comm_timeout: float, speedup: float, contro
         fail(f"--speedup: {speedup:g} with --egm-pc-port: EGM runs in real time (4 ms cycles), speedup 1 only")
     if controller != "rapid":
         fail(f"--controller: {controller!r} with --egm-pc-port: the EGM mock runs rapid/IbvsEgm.mod (rapid only)")
+    return comm_timeout
 
 
 def _egm_mock(kw: dict, pc_port: int, comm_timeout_s: float):

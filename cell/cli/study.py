@@ -42,9 +42,15 @@ def _run_options(
     adaptive = None
     if adaptive_gain is not None:
         try:
-            adaptive = AdaptiveGain(*(float(v) for v in adaptive_gain.split(",", 2)))
-        except (TypeError, ValueError) as exc:
-            fail(f"--adaptive-gain {adaptive_gain}: expected L0,LINF,SLOPE with L0 >= LINF > 0, SLOPE >= 0 ({exc})")
+            values = [float(v) for v in adaptive_gain.split(",")]
+        except ValueError:
+            values = []
+        if len(values) != 3:
+            fail(f"--adaptive-gain {adaptive_gain}: expected L0,LINF,SLOPE, three numbers")
+        try:
+            adaptive = AdaptiveGain(*values)
+        except ValueError as exc:
+            fail(f"--adaptive-gain {adaptive_gain}: {exc}")
     return RunOptions(
         dt_s=dt,
         gain=gain,

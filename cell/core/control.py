@@ -46,7 +46,7 @@ class AdaptiveGain:
             )
         if self.l0 < self.linf:  # the exponent's sign flips: lambda would fall below zero and without bound
             raise ValueError(
-                f"adaptive gain needs L0 >= LINF (the gain at zero error), got {self.l0:g} < {self.linf:g}"
+                f"adaptive gain needs L0 (the gain at zero error) >= LINF, got {self.l0:g} < {self.linf:g}"
             )
 
     def __call__(self, x):

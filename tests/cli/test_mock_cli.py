@@ -86,6 +86,7 @@ def test_the_egm_mock_streams_to_a_pc_link_and_stops_when_told():
         (["--egm-pc-port", "6510", "--speedup", "4"], "EGM runs in real time"),
         (["--egm-pc-port", "6510", "--controller", "twin"], "the EGM mock runs rapid/IbvsEgm.mod"),
         (["--egm-pc-port", "6510", "--egm-comm-timeout", "0"], "--egm-comm-timeout: 0 must be in (0, 60] s"),
+        (["--egm-comm-timeout", "0.5"], "--egm-comm-timeout: only with --egm-pc-port"),
     ],
 )
 def test_bad_egm_options_exit_2_before_anything_listens(args, says):

@@ -151,7 +151,7 @@ def test_adaptive_gain_bounds_and_ibvs_with_it():
     for bad in ((0.0, 0.4, 30), (-1, 0.4, 30), (4, 0.0, 30), (4, -1, 30), (4, 0.4, -0.5)):
         with pytest.raises(ValueError, match=r"adaptive gain needs L0 > 0, LINF > 0, SLOPE >= 0, got "):
             AdaptiveGain(*bad)
-    with pytest.raises(ValueError, match=r"needs L0 >= LINF \(the gain at zero error\), got 0.4 < 4$"):
+    with pytest.raises(ValueError, match=r"needs L0 \(the gain at zero error\) >= LINF, got 0.4 < 4$"):
         AdaptiveGain(0.4, 4.0, 30.0)  # lambda would fall below zero as x grows, without bound
     assert AdaptiveGain(0.4, 0.4, 30.0)(1e3) == 0.4  # equal: a constant, not refused
     g = AdaptiveGain(4.0, 0.4, 30.0)

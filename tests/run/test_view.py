@@ -171,7 +171,10 @@ def test_after_the_run_the_page_stays_with_its_outcome_and_every_iteration_until
     finally:
         proc.kill()
     assert proc.returncode == stop["exit_code"], stderr
-    assert link == "egm" or stop["reason"] == "converged", stop  # the file link's run is not real-time
+    # The file link's run is not real-time: it converges. A real-time EGM run on a loaded machine may
+    # end as a run disturbed by timing does, never with an error of the software.
+    timing = {"converged", "not_converged", "features_lost", "command_refused", "stream_lost"}
+    assert stop["reason"] in (timing if link == "egm" else {"converged"}), stop
     assert "view: closed" in stdout and "Traceback" not in stderr
 
 

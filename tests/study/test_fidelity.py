@@ -147,7 +147,10 @@ def test_adaptive_gain_at_zero_at_infinity_and_its_slope():
     "args, says",
     [
         (["--adaptive-gain", "4,0.4"], "--adaptive-gain 4,0.4"),
-        (["--adaptive-gain", "0.4,4,30"], "L0 >= LINF (the gain at zero error), got 0.4 < 4"),
+        (
+            ["--adaptive-gain", "0.4,4,30"],
+            "--adaptive-gain 0.4,4,30: adaptive gain needs L0 (the gain at zero error) >= LINF, got 0.4 < 4",
+        ),
         (["--interaction", "both"], "--interaction both"),
         (["--dt", "0"], "--dt 0"),
         (["--controller", "smc", "--adaptive-gain", "4,0.4,30"], "adaptive gain is for the ibvs"),
