@@ -169,6 +169,7 @@ def write_case_outputs(res: CaseResult, out: Path) -> list[Path]:
 
 
 def fmt(v, nd=1) -> str:
+    """A table cell: "-" for a value not reached, yes/NO for a flag, else ``nd`` decimals."""
     if v is None:
         return "-"
     if isinstance(v, bool):
