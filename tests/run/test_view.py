@@ -226,10 +226,10 @@ def _stream(port: int, path: str = "/events", rcvbuf: int | None = None) -> sock
 
 def _read_all(s: socket.socket, timeout: float = 5.0) -> bytes:
     s.settimeout(timeout)
-    data = b""
+    data = bytearray()  # appended in place: the flood test reads megabytes
     while chunk := s.recv(1 << 16):
         data += chunk
-    return data
+    return bytes(data)
 
 
 @pytest.mark.parametrize("path", ["/", "//", "/index.html", "/state/", "//state", "/frame.jpg/"])
@@ -260,7 +260,7 @@ def test_every_reader_gets_the_same_bytes_a_silent_one_is_dropped_and_one_over_t
         with pytest.raises(urllib.error.HTTPError) as err:  # the fourth, over the cap
             _get(f"http://127.0.0.1:{view.port}/events")
         assert err.value.code == 503 and b"already has 3 readers" in err.value.read()
-        got = [b"", b""]
+        got = [bytearray(), bytearray()]  # appended in place (20 MB each: bytes would copy it all each time)
         for k in range(N_FLOOD):  # 50 kB each: the silent reader's socket fills, then its 8 chunks
             view.publish({**EVENT, "k": k, "ms": {"software": 1.0, "pad": "x" * 50000}})
             for i, s in enumerate(readers):
@@ -272,7 +272,7 @@ def test_every_reader_gets_the_same_bytes_a_silent_one_is_dropped_and_one_over_t
                     pass
             time.sleep(0.001)
         view.finish({"reason": "converged", "exit_code": 0, "message": "done"})
-        got = [g + _read_all(s) for g, s in zip(got, readers)]
+        got = [bytes(g) + _read_all(s) for g, s in zip(got, readers)]
         assert view.dropped == 1
         silent.close()
     body = [g.split(b"\r\n\r\n", 1)[1] for g in got]  # past the headers (their date may differ)
