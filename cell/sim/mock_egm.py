@@ -132,6 +132,9 @@ class MockEgm:
                     ended, stats = "lost", EgmStats()
                 self._collect(stats)
                 self.ended, self._pending = ended, False
+                # The session is over (as the thread's end marks it): its last joints are the Arm's,
+                # even when no look came while it ran (a short session on a loaded machine).
+                self.ring.ctrl[1] = 0
             alive = self._pending
         else:
             alive = self._thread is not None and self._thread.is_alive()

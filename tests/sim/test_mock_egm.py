@@ -84,6 +84,9 @@ def test_the_message_round_trip_with_the_librarys_own_client(process):
             mock.begin(EgmParams(), Convergence(), 60.0, 0.5)
             time.sleep(0.5)
             mock.request_stop()
+            # No look at the session until it has ended: the Arm must still come to its last joints
+            # (what CRobT and CJointT read, and where the next session starts).
+            time.sleep(0.3)
             assert mock.wait_idle(1.0) and mock.ended == "stopped"
         finally:
             mock.close()
