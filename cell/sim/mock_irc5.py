@@ -170,7 +170,12 @@ class MockIRC5:
         self._server.close_all()
         self.outages_done += 1
         self._stop.wait(down_s)
-        self._server = FTPServer(("127.0.0.1", self.port), handler, ioloop=IOLoop())
+        while not self._stop.is_set():
+            try:
+                self._server = FTPServer(("127.0.0.1", self.port), handler, ioloop=IOLoop())
+                return
+            except OSError:  # the port taken meanwhile (another program's socket): try again, as a
+                self._stop.wait(0.05)  # controller coming back would; the outage lasts that much longer
 
     def _halt(self) -> None:
         self._stop.set()
