@@ -11,6 +11,7 @@ import signal
 import socket
 import subprocess
 import tempfile
+import threading
 import time
 import urllib.error
 import urllib.request
@@ -337,10 +338,17 @@ def test_a_client_that_never_reads_holds_neither_the_publisher_nor_the_server():
             "V": [0.0] * 6,
             "ms": {"software": 1.0, "pad": "x" * 20000},
         }  # the stream sends ms: 20 kB an event
-        t0 = time.perf_counter()
-        for k in range(500):
-            view.publish({**ev, "k": k})
-        assert (time.perf_counter() - t0) / 500 < 1e-4  # < 100 us each: an append takes well under 1 us
+        done = threading.Event()
+
+        def publish_all():
+            for k in range(500):
+                view.publish({**ev, "k": k})
+            done.set()
+
+        threading.Thread(target=publish_all, daemon=True).start()
+        # A publisher that waited on the stalled reader would never finish (the 10 MB do not fit in
+        # its socket): a liveness bound, not a speed figure (benchmarks/run.py view measures that).
+        assert done.wait(10.0), "publish blocked behind a reader that never reads"
         time.sleep(0.3)  # the stream has drained the inbox and is stuck writing to the full socket
         status, _, body = _get(f"http://127.0.0.1:{view.port}/state", timeout=5)
         assert status == 200 and json.loads(body)["iterations"] == 500
