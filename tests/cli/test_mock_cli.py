@@ -13,15 +13,20 @@ import pytest
 from helpers.cli import CELL
 
 
-@pytest.mark.slow
-def test_the_mock_names_its_account_and_says_goodbye_on_ctrl_c():
-    proc = subprocess.Popen(
-        [*CELL, "mock-irc5", "--port", "0", "--controller", "twin"],
+def _mock(*options: str) -> subprocess.Popen:
+    """`cell mock-irc5 --port 0 OPTIONS` in a process of its own, its banner line readable at once."""
+    return subprocess.Popen(
+        [*CELL, "mock-irc5", "--port", "0", *options],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
         env={**os.environ, "PYTHONUNBUFFERED": "1"},
     )
+
+
+@pytest.mark.slow
+def test_the_mock_names_its_account_and_says_goodbye_on_ctrl_c():
+    proc = _mock("--controller", "twin")
     try:
         banner = proc.stdout.readline()
         proc.send_signal(signal.SIGINT)
@@ -47,13 +52,7 @@ def test_the_egm_mock_streams_to_a_pc_link_and_stops_when_told():
 
     cfg = load_link_config()
     responder = Responder(0, cfg.limits)  # the PC's UDP port first: the controller is told it
-    proc = subprocess.Popen(
-        [*CELL, "mock-irc5", "--port", "0", "--egm-pc-port", str(responder.port), "--egm-comm-timeout", "0.5"],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        env={**os.environ, "PYTHONUNBUFFERED": "1"},
-    )
+    proc = _mock("--egm-pc-port", str(responder.port), "--egm-comm-timeout", "0.5")
     try:
         banner = proc.stdout.readline()
         assert f"IbvsEgm.mod, its EGM stream to udp://127.0.0.1:{responder.port}" in banner, banner
